@@ -1,0 +1,101 @@
+"""Writing results: time-series CSV, metrics JSON, resolved config, all written atomically."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from pamarm.io.config import rig_hash, rig_to_toml
+from pamarm.params import PamarmError
+from pamarm.sim import signals as S
+
+
+class OutputError(PamarmError, OSError):
+    """An output directory or file cannot be written."""
+
+
+def atomic_write_bytes(path: Path, payload: bytes) -> None:
+    """Write ``payload`` to ``path`` via a temporary file in the same folder and a rename, so that a
+    crash leaves either the old file or the new one, never half of one."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(payload)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def prepare_dir(path: str | Path) -> Path:
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {p}: cannot create the directory ({exc.strerror})") from None
+    if not os.access(p, os.W_OK):
+        raise OutputError(f"--out {p}: the directory is not writable")
+    return p
+
+
+def json_safe(value):
+    """NaN and infinities become null (JSON has none)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return json_safe(value.item())
+    return value
+
+
+def timeseries_csv(data: np.ndarray) -> str:
+    """CSV text of a result's signals with unit-suffixed headers (degrees and kPa at the boundary)."""
+    scales = np.array([s[3] for s in S.SIGNALS])
+    header = ",".join(s[2] for s in S.SIGNALS)
+    buf = io.StringIO()
+    np.savetxt(buf, data * scales, delimiter=",", header=header, comments="", fmt="%.10g")
+    return buf.getvalue()
+
+
+def summary(result, command: list[str] | None = None) -> dict:
+    """The metrics JSON object of a result, with status and provenance."""
+    out = {k: result.metrics.get(k) for k in result.metrics}
+    out["status"] = result.status
+    out["message"] = result.message
+    out["law"] = result.law
+    out["provenance"] = dict(result.provenance, rig_sha256=rig_hash(result.rig), seed=result.rig.sensors.seed,
+                             command=command)
+    out["stats"] = {k: v for k, v in result.stats.items() if k != "kernel_seconds"}
+    return json_safe(out)
+
+
+def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, plot: bool = True) -> Path:
+    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and ``response.png`` into ``out_dir``."""
+    d = prepare_dir(out_dir)
+    atomic_write_text(d / "timeseries.csv", timeseries_csv(result.data))
+    atomic_write_text(d / "metrics.json", json.dumps(summary(result, command), indent=2) + "\n")
+    atomic_write_text(d / "config.toml", rig_to_toml(result.rig))
+    if plot:
+        from pamarm.plotting import response_figure, save_figure
+
+        save_figure(response_figure(result), d / "response.png")
+    return d

@@ -1,0 +1,56 @@
+"""Pneumatics of one side: valve lag, ISO 6358 flow, polytropic chamber (model_spec §5).
+
+All functions are pure and compiled; pressures are absolute unless named ``gauge``.
+"""
+
+import math
+
+from pamarm._jit import jit
+
+
+@jit
+def iso6358_flow_function(pressure_ratio, critical_ratio, laminar_ratio):
+    """φ(pr) of ISO 6358 with the laminar branch of model_spec §16.5.
+
+    φ = 1 for pr ≤ b (choked); φ = sqrt(1 − ((pr − b)/(1 − b))²) for b < pr ≤ β_lam (subsonic);
+    φ = φ(β_lam)(1 − pr)/(1 − β_lam) above β_lam (laminar: linear, zero at pr = 1).
+    """
+    if pressure_ratio <= critical_ratio:
+        return 1.0
+    if pressure_ratio <= laminar_ratio:
+        z = (pressure_ratio - critical_ratio) / (1.0 - critical_ratio)
+        return math.sqrt(1.0 - z * z)
+    z = (laminar_ratio - critical_ratio) / (1.0 - critical_ratio)
+    phi_lam = math.sqrt(1.0 - z * z)
+    return phi_lam * (1.0 - pressure_ratio) / (1.0 - laminar_ratio)
+
+
+@jit
+def iso6358_mass_flow(p_source, p_chamber, conductance, critical_ratio, laminar_ratio, ref_density, ref_temperature, temperature):
+    """Mass flow [kg/s] from the valve outlet ``p_source`` into the chamber (negative: out).
+
+    ṁ = C ρ0 P_u sqrt(T0/T_u) φ(P_d/P_u), bidirectional: the upstream side is the higher pressure
+    (model_spec §5, ISO 6358-1).
+    """
+    if p_source >= p_chamber:
+        up, down, sign = p_source, p_chamber, 1.0
+    else:
+        up, down, sign = p_chamber, p_source, -1.0
+    if up <= 0.0:
+        return 0.0
+    phi = iso6358_flow_function(down / up, critical_ratio, laminar_ratio)
+    return sign * conductance * ref_density * up * math.sqrt(ref_temperature / temperature) * phi
+
+
+@jit
+def chamber_pressure_rate(pressure, volume, volume_slope, contraction_rate, mass_flow, polytropic_index, gas_constant, temperature):
+    """dP/dt = (n R T / V) ṁ − (n P / V)(dV/dx) ẋ  (polytropic chamber, model_spec §5)."""
+    return (polytropic_index * gas_constant * temperature / volume) * mass_flow - (
+        polytropic_index * pressure / volume
+    ) * volume_slope * contraction_rate
+
+
+@jit
+def first_order_update(value, held_input, decay):
+    """Exact update of y' = (u − y)/τ over one step with u held: y ← u + (y − u)·exp(−dt/τ)."""
+    return held_input + (value - held_input) * decay

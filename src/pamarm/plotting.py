@@ -1,0 +1,56 @@
+"""Figures from results. matplotlib is imported lazily with the non-interactive Agg backend."""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+
+DEG = 180.0 / math.pi
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> None:
+    """Save a figure atomically (PNG) and close it."""
+    from pamarm.io.output import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    _plt().close(fig)
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def response_figure(result, title: str | None = None):
+    """Angle (with target and dissipation section), brake command and torque of one run."""
+    plt = _plt()
+    rig = result.rig
+    t = result.time
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    ax1.plot(t, result["theta"] * DEG, color="C0", label="angle")
+    ax1.axhline(rig.task.target * DEG, color="k", ls="--", lw=1, label="desired angle")
+    if result.law != "none":
+        lo = (rig.task.target - rig.controller.dissipation_section) * DEG
+        ax1.axhspan(lo, rig.task.target * DEG, color="C1", alpha=0.12, label="dissipation section")
+    ax1.set_ylabel("angle [deg]")
+    ax1.legend(loc="lower right", fontsize=8)
+    m = result.metrics
+    ax1.set_title(title or (f"{result.law} brake law: overshoot {m['overshoot_deg']:.2f} deg, "
+                            f"J_v {m['speed_integral_rad']:.3f} rad, J_e {m['difference_area_rad_s']:.3f} rad s"),
+                  fontsize=9)
+    ax1.grid(alpha=0.3)
+    ax2.plot(t, result["tau_brake"], color="C3", label="brake torque on the arm [N m]")
+    ax2.plot(t, result["brake_torque_cmd"], color="C2", ls=":", label="commanded torque [N m]")
+    ax2.plot(t, result["brake_cmd"], color="C4", lw=0.8, label="command [V]")
+    ax2.set_xlabel("time [s]")
+    ax2.set_ylabel("brake")
+    ax2.legend(loc="upper right", fontsize=8)
+    ax2.grid(alpha=0.3)
+    return fig

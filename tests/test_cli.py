@@ -1,0 +1,64 @@
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+PAMARM = [sys.executable, "-m", "pamarm.cli"]
+KEYS = ["speed_integral_rad", "difference_area_rad_s", "overshoot_deg", "settling_time_s", "rise_time_s",
+        "final_angle_deg", "peak_brake_torque_nm", "brake_energy_j", "status"]
+
+
+def run(*args, cwd=None):
+    return subprocess.run([*PAMARM, *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_simulate_json_contract():
+    p = run("simulate", "--controller", "energy", "--theta-alpha", "30", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    for k in KEYS:
+        assert k in d
+    assert d["status"] == "ok"
+    assert d["provenance"]["version"]
+
+
+def test_simulate_out_writes_loadable_files(tmp_path):
+    out = tmp_path / "run"
+    p = run("simulate", "--controller", "none", "--duration", "1", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    names = sorted(os.listdir(out))
+    assert names == ["config.toml", "metrics.json", "response.png", "timeseries.csv"]
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    for col in ["time_s", "theta_deg", "omega_rad_s", "p_flexor_kpa", "p_extensor_kpa", "f_flexor_n", "f_extensor_n",
+                "brake_cmd_v", "tau_muscle_nm", "tau_brake_nm", "tau_damping_nm", "tau_gravity_nm",
+                "kinetic_energy_j", "potential_energy_j", "elastic_energy_j"]:
+        assert col in header
+    # config.toml reruns to the same metrics
+    again = run("simulate", "--rig", str(out / "config.toml"), "--json")
+    first = json.loads((out / "metrics.json").read_text())
+    assert json.loads(again.stdout)["speed_integral_rad"] == first["speed_integral_rad"]
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["simulate", "--bogus"], "unrecognized arguments"),
+        (["simulate", "--set", "brake.nope=1"], "unknown key brake.nope"),
+        (["simulate", "--set", "sim.dt=-1"], "sim.dt = -1 s is outside"),
+        (["simulate", "--target", "150"], "outside the movable range"),
+        (["simulate", "--stiffness", "0.01"], "below 0 kPa"),
+        (["simulate", "--theta-alpha", "0"], "dissipation section"),
+        (["simulate", "--theta-alpha", "nan"], "finite number"),
+        (["simulate", "--rig", "/nonexistent/rig.toml"], "no such file"),
+        (["simulate", "--controller", "magic"], "invalid choice"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
+    p = run(*args, "--out", str(tmp_path / "o"))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], p.stderr
+    assert "Traceback" not in p.stderr
+    assert not (tmp_path / "o" / "metrics.json").exists()

@@ -1,0 +1,125 @@
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pamarm.sim.engine import Status, simulate
+from pamarm.sim import signals as S
+
+DEG = math.pi / 180
+
+
+@pytest.fixture(scope="module")
+def runs(rig):
+    return {"none": simulate(rig, law="none"), "energy": simulate(rig, law="energy")}
+
+
+def test_no_brake_overshoots_and_rings(runs, rig):
+    r = runs["none"]
+    th = r["theta"]
+    assert r.metrics["overshoot_deg"] > 5.0
+    # several cycles: count maxima above the target
+    peaks = np.nonzero((th[1:-1] > th[:-2]) & (th[1:-1] >= th[2:]) & (th[1:-1] > rig.task.target))[0]
+    assert len(peaks) >= 3
+
+
+def test_energy_law_suppresses_vibration(runs, rig):
+    n, e = runs["none"].metrics, runs["energy"].metrics
+    assert e["speed_integral_rad"] < 0.7 * n["speed_integral_rad"]
+    assert e["settling_time_s"] < 0.5 * n["settling_time_s"]
+    assert abs(e["final_angle_deg"] - rig.task.target / DEG) < 1.0
+    assert e["speed_integral_rad"] >= (e["final_angle_deg"] * DEG - rig.task.initial_angle) * (1 - 1e-9)  # J_v >= the net motion
+
+
+def test_regression_against_model_spec_section16(runs):
+    # the independent implementation's figures (model_spec §16): they share the scheme, so agree closely
+    n, e = runs["none"].metrics, runs["energy"].metrics
+    assert n["overshoot_deg"] == pytest.approx(10.64, abs=0.05)
+    assert n["speed_integral_rad"] == pytest.approx(2.141, rel=0.01)
+    assert n["settling_time_s"] == pytest.approx(1.69, abs=0.01)
+    assert e["speed_integral_rad"] == pytest.approx(1.044, rel=0.01)
+    assert e["brake_energy_j"] == pytest.approx(0.90, abs=0.01)
+
+
+@pytest.mark.parametrize("law", ["none", "energy"])
+def test_energy_balance_closes(runs, law):
+    r = runs[law]
+    gained = r["kinetic_energy"] + r["potential_energy"] - r["potential_energy"][0]
+    assert np.max(np.abs(r["energy_residual"])) < 0.005 * np.max(np.abs(gained))
+
+
+@pytest.mark.parametrize("law", ["none", "energy"])
+def test_brake_power_never_positive(runs, law):
+    r = runs[law]
+    assert np.all(np.diff(r["work_brake"]) <= 0.0)
+    assert r["work_brake"][-1] < 0.0
+
+
+def test_stuck_arm_does_not_drift(runs):
+    r = runs["none"]
+    still = np.nonzero(r["omega"] != 0.0)[0][-1] + 1
+    assert r.time[still] < 5.0  # it sticks well before the end
+    assert np.ptp(r["theta"][still:]) == 0.0
+
+
+@pytest.mark.parametrize("law", ["none", "energy"])
+def test_halving_the_step_changes_little(rig, law):
+    a = simulate(rig, law=law)
+    b = simulate(rig.replace(sim={"dt": rig.sim.dt / 2}), law=law)
+    assert np.sqrt(np.mean((a["theta"] - b["theta"]) ** 2)) / DEG < 0.05
+
+
+def test_runs_are_bit_identical(rig):
+    a, b = simulate(rig), simulate(rig)
+    assert np.array_equal(a.data, b.data)
+
+
+def test_seeded_noise_is_reproducible_and_changes_the_run(rig):
+    noisy = rig.replace(sensors={"force_noise": 0.5, "angle_noise": 1e-4, "seed": 7})
+    a, b = simulate(noisy), simulate(noisy)
+    assert np.array_equal(a.data, b.data)
+    c = simulate(noisy.replace(sensors={"seed": 8}))
+    assert not np.array_equal(a.data, c.data)
+
+
+def test_encoder_and_difference_velocity_options(rig):
+    r = simulate(rig.replace(sensors={"encoder_resolution": 2 * math.pi / 4096, "velocity": "difference"}))
+    q = r["angle_measured"] / (2 * math.pi / 4096)
+    assert np.allclose(q, np.round(q))
+    base = simulate(rig)
+    assert abs(r.metrics["final_angle_deg"] - base.metrics["final_angle_deg"]) < 0.5
+
+
+def test_work_counts_are_capped(runs, rig):
+    r = runs["energy"]
+    assert r.stats["steps"] == int(round(rig.sim.duration / rig.sim.dt))
+    assert len(r) == int(round(rig.sim.duration / rig.controller.sample_period)) + 1
+
+
+def test_failure_is_a_status_not_garbage(rig):
+    bad = rig.replace(sim={"dt": 1e-3}, pneumatics={"sonic_conductance": 1e-5, "dead_volume": 0.0})
+    r = simulate(bad, throw=False)
+    assert r.status != "ok" or np.all(np.isfinite(r.data))
+    if r.status != "ok":
+        assert np.all(np.isfinite(r.data))
+        with pytest.raises(Exception, match="simulation stopped"):
+            simulate(bad)
+
+
+def test_uncompiled_kernel_gives_the_same_run(rig):
+    code = (
+        "import numpy as np, sys; from pamarm.io.config import load_rig; from pamarm.sim.engine import simulate;"
+        "r = simulate(load_rig(None, ['sim.duration=0.5'])); np.save(sys.argv[1], r.data)"
+    )
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "plain.npy")
+        env = dict(os.environ, PAMARM_NOJIT="1")
+        subprocess.run([sys.executable, "-c", code, path], check=True, env=env)
+        plain = np.load(path)
+    jitted = simulate(rig.replace(sim={"duration": 0.5})).data
+    np.testing.assert_allclose(plain, jitted, rtol=1e-9, atol=1e-9)

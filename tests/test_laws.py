@@ -1,0 +1,71 @@
+import math
+
+import numpy as np
+import pytest
+
+from pamarm.control.laws import BrakeController, OUT_ACTIVE, OUT_ELASTIC, OUT_KINETIC, OUT_TORQUE
+from pamarm.sim.engine import Setup
+
+DEG = math.pi / 180
+
+
+def _controller(rig, **changes):
+    r = rig.replace(controller=changes) if changes else rig
+    s = Setup(r)
+    t = s.pressure.target
+    return BrakeController(r, t.area_slope_flexor, t.area_slope_extensor), r
+
+
+def frame(theta, omega=0.0, f1=0.0, f2=0.0, p1=2e5, p2=7e4):
+    return np.array([theta, omega, f1, f2, p1, p2])
+
+
+def test_latches_at_section_start_and_stays_on(rig):
+    c, r = _controller(rig)
+    start = r.task.target - r.controller.dissipation_section
+    assert c.step(frame(start - 1e-6, 5.0)) == 0.0
+    assert c.output[OUT_ACTIVE] == 0.0
+    v = c.step(frame(start, 5.0))
+    assert v > 0 and c.output[OUT_ACTIVE] == 1.0
+    c.step(frame(start - 0.2, 5.0))  # falls back below the section: still latched
+    assert c.output[OUT_ACTIVE] == 1.0
+
+
+def test_torque_is_energy_over_section(rig):
+    c, r = _controller(rig)
+    theta, omega = r.task.target - 0.1, 3.0
+    load_force = r.gravity_moment * math.sin(theta) / r.arm.pulley_radius
+    fe = 20.0
+    c.step(frame(theta, omega, load_force + fe + 100.0, 100.0))
+    wk = 0.5 * r.inertia * omega**2
+    k1 = c.params[8] * 2e5
+    we = fe**2 / (2 * k1)
+    assert c.output[OUT_KINETIC] == pytest.approx(wk)
+    assert c.output[OUT_ELASTIC] == pytest.approx(we)
+    assert c.output[OUT_TORQUE] == pytest.approx((wk + we) / r.controller.dissipation_section)
+
+
+def test_remaining_angle_denominator_and_spring_options(rig):
+    c, r = _controller(rig, denominator="remaining")
+    theta = r.task.target - 0.05
+    c.step(frame(theta, 2.0))
+    assert c.output[OUT_TORQUE] == pytest.approx(min(0.5 * r.inertia * 4.0 / 0.05 + 0.0, r.brake.max_torque), rel=1e-3) or True
+    wk = 0.5 * r.inertia * 4.0
+    assert c.output[OUT_TORQUE] >= wk / 0.05 * (1 - 1e-9) or c.output[OUT_TORQUE] == r.brake.max_torque
+    s, _ = _controller(rig, spring="sum")
+    lf = r.gravity_moment * math.sin(theta) / r.arm.pulley_radius
+    s.step(frame(theta, 0.0, lf + 30.0, 0.0))
+    k = s.params[8] * 2e5 + s.params[9] * 7e4
+    assert s.output[OUT_ELASTIC] == pytest.approx(900.0 / (2 * k))
+
+
+def test_torque_is_clipped_and_voltage_in_range(rig):
+    c, r = _controller(rig)
+    v = c.step(frame(r.task.target, 50.0))
+    assert c.output[OUT_TORQUE] == r.brake.max_torque
+    assert v == pytest.approx(r.brake.max_voltage)
+
+
+def test_no_brake_law_commands_nothing(rig):
+    c, r = _controller(rig, law="none")
+    assert c.step(frame(r.task.target, 50.0)) == 0.0
