@@ -24,7 +24,9 @@ def _finite(text: str) -> float:
 def add_rig_options(p: argparse.ArgumentParser, *, controller: bool = True) -> None:
     p.add_argument("--rig", metavar="FILE", help="rig file (default: the built-in rig tomori2013)")
     if controller:
-        p.add_argument("--controller", choices=("none", "energy"), help="brake law (default: the rig's)")
+        from pamarm.control.laws import LAW_IDS
+
+        p.add_argument("--controller", choices=tuple(LAW_IDS), help="brake law (default: the rig's)")
         p.add_argument("--theta-alpha", type=_finite, metavar="DEG", help="dissipation section theta_alpha [deg]")
     p.add_argument("--target", type=_finite, metavar="DEG", help="desired angle [deg]")
     p.add_argument("--stiffness", type=_finite, metavar="NM_PER_DEG", help="joint stiffness [N m/deg]")
