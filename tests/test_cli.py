@@ -62,3 +62,19 @@ def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
     assert len(lines) == 1 and needle in lines[0], p.stderr
     assert "Traceback" not in p.stderr
     assert not (tmp_path / "o" / "metrics.json").exists()
+
+
+def test_output_files_get_ordinary_permissions(tmp_path):
+    out = tmp_path / "run"
+    assert run("simulate", "--duration", "0.2", "--no-plot", "--out", str(out)).returncode == 0
+    mode = (out / "metrics.json").stat().st_mode & 0o777
+    umask = os.umask(0)
+    os.umask(umask)
+    assert mode == 0o666 & ~umask
+
+
+def test_rig_folder_is_reachable_at_the_top_level():
+    import pathlib
+
+    top = pathlib.Path(__file__).resolve().parents[1] / "rigs" / "tomori2013"
+    assert (top / "rig.toml").is_file() and (top / "README.md").is_file()

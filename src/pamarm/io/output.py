@@ -16,6 +16,10 @@ from pamarm.params import PamarmError
 from pamarm.sim import signals as S
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 class OutputError(PamarmError, OSError):
     """An output directory or file cannot be written."""
 
@@ -26,6 +30,7 @@ def atomic_write_bytes(path: Path, payload: bytes) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual permissions
         with os.fdopen(fd, "wb") as fh:
             fh.write(payload)
             fh.flush()
