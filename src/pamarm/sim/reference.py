@@ -367,7 +367,8 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
         t, t_end = k * period, (k + 1) * period
         n_switch = 0
         while t < t_end - 1e-15 * max(t_end, 1.0):
-            sol = solve_ivp(plant.rhs, (t, t_end), y, method=method, events=plant.events(), first_step=first_step,
+            sol = solve_ivp(plant.rhs, (t, t_end), y, method=method, events=plant.events(),
+                            first_step=min(first_step, t_end - t) if first_step else None,
                             **options)
             restarts += 1
             solver_steps += max(len(sol.t) - 1, 0)
