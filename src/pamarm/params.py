@@ -276,7 +276,9 @@ class SimParams(_Section):
     SECTION = "sim"
     dt: float = _p("s", 0.0, 0.01, "integration step", open_lo=True)
     duration: float = _p("s", 0.0, 3600.0, "simulated horizon after the step command", open_lo=True)
-    integrator: str = _choice(("fixed",), "integration path")
+    integrator: str = _choice(("fixed", "reference"), "integration path")
+    reference_method: str = _choice(("Radau", "LSODA", "BDF"), "solve_ivp method of the reference integrator")
+    reference_rtol: float = _p("", 1e-12, 1e-3, "relative tolerance of the reference integrator")
     settle_band: float = _p("rad", 1e-6, 1.0, "half-width of the settling band")
 
 

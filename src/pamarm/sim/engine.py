@@ -169,7 +169,13 @@ def simulate(rig: Rig, *, law: str | None = None, throw: bool = True) -> Simulat
 
     Raises :class:`SimulationError` on a non-finite state or a violated bound unless
     ``throw=False``, in which case the result carries the status and the rows computed so far.
+    With ``sim.integrator = "reference"`` the run goes through :func:`pamarm.sim.reference.simulate_reference`.
     """
+    if rig.sim.integrator == "reference":
+        from pamarm.sim.reference import simulate_reference
+
+        return simulate_reference(rig, law=law, method=rig.sim.reference_method, rtol=rig.sim.reference_rtol,
+                                  throw=throw)
     setup = Setup(rig, law)
     start = _time.perf_counter()
     status, rows, steps, data = setup.run_kernel()
