@@ -7,7 +7,8 @@ Scheme (model_spec §16.4), per step of length dt with the controller's outputs 
 4. chamber pressures explicit, with the volume-rate term using ω⁺;
 5. valve lag and coil lag integrated exactly for their held inputs;
 the valve dead time is a ring buffer of control samples. The work of every torque is accumulated
-with ω⁺, so the brake's power −τ·ω⁺ ≤ 0 holds exactly.
+with ω⁺, so the brake's power −τ·ω⁺ ≤ 0 holds exactly; the end stops' work is the kinetic energy
+their impulse removes.
 
 The kernel is compiled with numba (cached on disk) and is plain Python with ``PAMARM_NOJIT=1``.
 """
@@ -200,7 +201,9 @@ def simulate_kernel(pp, table, map_voltage, map_yield, law, cp, cs, noise, n_per
             work_muscle += tau_m * omega_n * dt
             work_brake += tau_b * omega_n * dt
             work_damping += tau_d * omega_n * dt
-            work_stop += tau_s * omega_n * dt
+            # the stop changes ω impulsively from ω_pre = ω⁺ − dt τ_s/I to ω⁺: its work is the kinetic
+            # energy it removes, ½I(ω⁺² − ω_pre²) = τ_s dt (ω⁺ + ω_pre)/2
+            work_stop += tau_s * (omega_n - 0.5 * dt * tau_s / inertia) * dt
             theta, omega, p1, p2, pv1, pv2, yield_torque = theta_n, omega_n, p1_n, p2_n, pv1_n, pv2_n, yield_n
             steps += 1
     return status, rows, steps
