@@ -430,3 +430,31 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
         raise SimulationError(f"simulation stopped at t = {data[-1, S.SIG_TIME] if rows else 0.0:.4f} s: "
                               f"{result.message}", result)
     return result
+
+
+#: Metrics compared between the two integrators. ``energy_residual_ratio`` is left out: it measures
+#: each integrator's own discretisation error (about 1e-11 for the reference), not the physics.
+COMPARED_METRICS = tuple(k for k in M.METRIC_KEYS if k != "energy_residual_ratio")
+
+
+def agreement(fixed: SimulationResult, reference: SimulationResult) -> dict:
+    """How far a fixed-step run is from a reference run of the same rig.
+
+    Returns ``rms_deg`` and ``max_deg`` (angle difference over the common control samples) and
+    ``metrics``: for each of :data:`COMPARED_METRICS`, ``(fixed, reference, relative difference)``
+    with the relative difference |a − b| / |b| (0 when both are equal, including both NaN;
+    infinite when only one is NaN or b = 0 ≠ a).
+    """
+    n = min(len(fixed), len(reference))
+    diff = (fixed["theta"][:n] - reference["theta"][:n]) * (180.0 / math.pi)
+    out = {"rms_deg": float(np.sqrt(np.mean(diff**2))), "max_deg": float(np.max(np.abs(diff))), "metrics": {}}
+    for key in COMPARED_METRICS:
+        a, b = fixed.metrics[key], reference.metrics[key]
+        if (math.isnan(a) and math.isnan(b)) or a == b:
+            rel = 0.0
+        elif math.isnan(a) or math.isnan(b) or b == 0.0:
+            rel = math.inf
+        else:
+            rel = abs(a - b) / abs(b)
+        out["metrics"][key] = (a, b, rel)
+    return out
