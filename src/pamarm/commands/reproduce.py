@@ -1,0 +1,50 @@
+"""``pamarm reproduce``: regenerate the paper's Figs 8-11, the theta_alpha sweep and a report."""
+
+from __future__ import annotations
+
+import sys
+
+from pamarm.commands.common import add_rig_options, rig_from_args
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "reproduce", help="reproduce the paper's study: Figs 8-11, sweep.csv, report.md and report.html",
+        description="Run the paper's theta_alpha sweep (0-50 deg in 1 deg steps; 0 = no brake) on a rig, select "
+                    "theta_alpha, check the paper's claims, measure the sensitivity to the calibrated parameters, "
+                    "and write fig8.png, fig9.png, fig10.png, fig11.png, sweep.csv, sensitivity.csv, report.md, "
+                    "report.html and config.toml.")
+    add_rig_options(p, controller=False)
+    p.add_argument("--out", metavar="DIR", default="results", help="output folder (default: results)")
+    p.add_argument("--experiment", metavar="CSV",
+                   help="a measured run to overlay in Fig 10 and compare in the report (format: see the README)")
+    p.add_argument("--weights", metavar="W_V,W_E",
+                   help="weights of J_v and J_e in the selection score, each normalised by its no-brake value "
+                        "(default 0.75,0.25)")
+    p.add_argument("--no-sensitivity", action="store_true", help="skip the sensitivity sweeps")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pamarm.io.measured import load_measured_run
+    from pamarm.io.output import prepare_dir
+    from pamarm.study.reproduce import reproduce, selected_summary
+    from pamarm.study.selection import parse_weights
+
+    # every user input is checked before any work starts
+    weights = parse_weights(args.weights)
+    rig = rig_from_args(args)
+    measured = load_measured_run(args.experiment) if args.experiment else None
+    prepare_dir(args.out)
+
+    def progress(msg: str) -> None:
+        if not args.quiet:
+            sys.stderr.write(f"pamarm reproduce: {msg}\n")
+            sys.stderr.flush()
+
+    rep = reproduce(rig, args.out, weights=weights, measured=measured, sensitivity=not args.no_sensitivity,
+                    rig_source=args.rig or "built-in rig tomori2013", command=["pamarm", *sys.argv[1:]],
+                    progress=progress)
+    sys.stdout.write(selected_summary(rep) + "\n")
+    return 0
