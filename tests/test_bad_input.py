@@ -99,9 +99,9 @@ CORPUS = [
     ("a directory", "path", ".", ["--rig", "is a directory", "rig.toml file"]),
     ("path through a file", "path", "rig.toml/inner.toml", ["--rig", "inner.toml", "cannot be read"]),
     # --- infeasible tasks
-    ("stiffness too low to hold", "args", ["--stiffness", "0.001"], ["task.stiffness", "0.001", "raise task.stiffness"]),
-    ("stiffness beyond the valve", "args", ["--stiffness", "5"], ["5", "kPa", "pneumatics.max_pressure"]),
-    ("target beyond the muscles", "args", ["--target", "110"], ["task.target", "110", "contraction"]),
+    ("stiffness too low to hold", "args", ["--stiffness", "0.001"], ["task.stiffness = 0.001 N m/deg", "feasible task.stiffness at 60 deg: 0.03926 to 0.3042 N m/deg"]),
+    ("stiffness beyond the valve", "args", ["--stiffness", "5"], ["task.stiffness = 5 N m/deg", "pneumatics.max_pressure = 500 kPa", "feasible task.stiffness at 60 deg"]),
+    ("target beyond the muscles", "args", ["--target", "110"], ["task.target = 110 deg", "contraction", "(0.01, 0.32)", "no task.stiffness is feasible"]),
     # --- theta_alpha
     ("theta_alpha zero", "args", ["--theta-alpha", "0"], ["--theta-alpha", "0", "(0, theta_d]"]),
     ("theta_alpha negative", "args", ["--theta-alpha", "-10"], ["--theta-alpha", "-10", "(0, theta_d]"]),
@@ -220,3 +220,18 @@ def test_malformed_input_in_a_real_process(index, tmp_path):
     line = _one_line(r.stderr)
     assert all(part in line for part in case[3]), line
     assert _files(out) == []
+
+
+def test_feasible_stiffness_bounds_are_the_solver_limits(rig):
+    from pamarm.control.pressure import InfeasibleError, feasible_stiffness, solve_pressures
+    from pamarm.sim.engine import muscle_table
+
+    table = muscle_table(rig.muscle)
+    for angle in (0.3, rig.task.target, 1.5):
+        lo, hi = feasible_stiffness(rig, table, angle)
+        solve_pressures(rig, table, angle, lo * (1 + 1e-6))
+        solve_pressures(rig, table, angle, hi * (1 - 1e-6))
+        for outside in (lo * (1 - 1e-3), hi * (1 + 1e-3)):
+            with pytest.raises(InfeasibleError):
+                solve_pressures(rig, table, angle, outside)
+    assert feasible_stiffness(rig, table, 110 * math.pi / 180) is None

@@ -80,6 +80,50 @@ def solve_pressures(rig: Rig, table: MuscleTable, angle: float, stiffness: float
     return PressureSet(float(p1), float(p2), float(e1), float(e2), ka1, ka2)
 
 
+def feasible_stiffness(rig: Rig, table: MuscleTable, angle: float) -> tuple[float, float] | None:
+    """The joint stiffnesses [N m/rad] for which :func:`solve_pressures` succeeds at ``angle``, as a
+    closed interval (lo, hi), or ``None`` when none does (or the angle is outside the model's range).
+
+    The pressures are affine in the stiffness, so every limit (0 <= P <= P_max, a P > b) bounds it
+    from one side.
+    """
+    a_, m = rig.arm, rig.muscle
+    r, n_p = a_.pulley_radius, m.muscles_per_side
+    e1, e2 = contractions(angle, a_.neutral_contraction, r, a_.neutral_angle, m.total_length)
+    lo_eps, hi_eps = CONTRACTION_RANGE
+    if not (lo_eps < e1 < hi_eps and lo_eps < e2 < hi_eps):
+        return None
+    a1, b1, ka1, kb1, _ = (float(v) for v in table.interpolate(e1))
+    a2, b2, ka2, kb2, _ = (float(v) for v in table.interpolate(e2))
+    lhs = np.array([[r * n_p * a1, -r * n_p * a2], [r * r * n_p * ka1, r * r * n_p * ka2]])
+    base = np.linalg.solve(lhs, [rig.gravity_moment * math.sin(angle) + r * n_p * (b1 - b2), r * r * n_p * (kb1 + kb2)])
+    slope = np.linalg.solve(lhs, [0.0, 1.0])
+    lo, hi = 1e-3, 1e3  # the bounds of task.stiffness
+    pmax = rig.pneumatics.max_pressure
+    # each constraint c + d S >= 0
+    constraints = [(base[0], slope[0]), (base[1], slope[1]), (pmax - base[0], -slope[0]), (pmax - base[1], -slope[1]),
+                   (a1 * base[0] - b1, a1 * slope[0]), (a2 * base[1] - b2, a2 * slope[1])]
+    for c, d in constraints:
+        if d > 0.0:
+            lo = max(lo, -c / d)
+        elif d < 0.0:
+            hi = min(hi, -c / d)
+        elif c < 0.0:
+            return None
+    return (lo, hi) if lo <= hi else None
+
+
+def _infeasible_task(rig: Rig, table: MuscleTable, name: str, angle: float, exc: InfeasibleError) -> InfeasibleError:
+    stiffness = rig.task.stiffness
+    span = feasible_stiffness(rig, table, angle)
+    if span is None:
+        allowed = f"no task.stiffness is feasible at {angle / DEG:.4g} deg"
+    else:
+        allowed = f"feasible task.stiffness at {angle / DEG:.4g} deg: {span[0] * DEG:.4g} to {span[1] * DEG:.4g} N m/deg"
+    return InfeasibleError(f"task.{name} = {angle / DEG:.4g} deg with task.stiffness = {stiffness * DEG:.4g} N m/deg "
+                           f"is infeasible: {exc}; {allowed}")
+
+
 class PressureController:
     """Discrete-time feed-forward pressure controller: a step from the initial pose's pressures to
     the target's at t = 0, held between samples (model_spec §4)."""
@@ -87,9 +131,15 @@ class PressureController:
     def __init__(self, rig: Rig, table: MuscleTable):
         t = rig.task
         self.sample_period = rig.controller.sample_period
-        self.target = solve_pressures(rig, table, t.target, t.stiffness)
+        try:
+            self.target = solve_pressures(rig, table, t.target, t.stiffness)
+        except InfeasibleError as exc:
+            raise _infeasible_task(rig, table, "target", t.target, exc) from None
         if t.initial_pressure == "hold":
-            self.initial = solve_pressures(rig, table, t.initial_angle, t.stiffness)
+            try:
+                self.initial = solve_pressures(rig, table, t.initial_angle, t.stiffness)
+            except InfeasibleError as exc:
+                raise _infeasible_task(rig, table, "initial_angle", t.initial_angle, exc) from None
         else:
             self.initial = PressureSet(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
