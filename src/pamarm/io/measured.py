@@ -116,7 +116,10 @@ def load_measured_run(path: str | Path) -> MeasuredRun:
             if m:
                 metadata[m.group(1).strip()] = m.group(2)
             continue
-        cells = [c.strip() for c in next(csv.reader([line]))]
+        try:
+            cells = [c.strip() for c in next(csv.reader([line]))]
+        except csv.Error as exc:  # e.g. a field longer than the csv module's limit
+            raise MeasuredRunError(f"{p}:{lineno}: not a valid CSV line ({exc})") from None
         if header is None:
             header, header_line = cells, lineno
             seen: set[str] = set()
