@@ -50,6 +50,9 @@ def parse_overrides(items: list[str] | None) -> dict[str, dict]:
     """``["brake.coil_time_constant=0.005", ...]`` to ``{"brake": {"coil_time_constant": 0.005}}``."""
     out: dict[str, dict] = {}
     for item in items or []:
+        if not item.isprintable():
+            raise ParameterError(f"--set {item!r}: contains a control character (such as a newline); "
+                                 f"expected section.key=value, e.g. sim.dt=5e-5")
         if "=" not in item:
             raise ParameterError(f"--set {item}: expected section.key=value, e.g. sim.dt=5e-5")
         key, text = item.split("=", 1)
