@@ -316,6 +316,11 @@ class Rig:
             raise ParameterError(
                 f"sim.dt = {s.dt:g} s must divide controller.sample_period = {c.sample_period:g} s into a whole number of steps"
             )
+        if not self.inertia > 0.0:
+            raise ParameterError(
+                f"the arm's inertia arm.link_inertia_com + arm.link_mass * arm.link_com^2 + load mass * "
+                f"arm.link_length^2 = {self.inertia:g} kg m^2; allowed: > 0 (give the link a mass or an inertia)"
+            )
         for name in ("target", "initial_angle"):
             v = getattr(t, name)
             if not a.angle_min <= v <= a.angle_max:
