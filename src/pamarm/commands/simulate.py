@@ -39,11 +39,11 @@ def run(args) -> int:
     if args.json:
         sys.stdout.write(json.dumps(s) + "\n")
     else:
-        m = s
+        m = {k: (float("nan") if v is None else v) for k, v in s.items()}  # JSON null (undefined) is NaN here
         sys.stdout.write(
             f"{result.law} law, status {result.status}: overshoot {m['overshoot_deg']:.2f} deg, "
             f"J_v {m['speed_integral_rad']:.4f} rad, J_e {m['difference_area_rad_s']:.4f} rad s, "
-            f"settling {m['settling_time_s'] if m['settling_time_s'] is not None else float('nan'):.3f} s, "
+            f"settling {m['settling_time_s']:.3f} s, "
             f"final {m['final_angle_deg']:.2f} deg, brake energy {m['brake_energy_j']:.3f} J\n"
         )
     return code
