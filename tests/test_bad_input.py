@@ -136,6 +136,10 @@ CORPUS = [
     ("CSV time not increasing", "csv", CSV_HEADER + "0,1\n0.1,2\n0.1,3\n", ["time_s", "0.1", "strictly increasing"]),
     ("CSV short row", "csv", CSV_HEADER + "0,1\n0.1\n", ["expected 2 values", "got 1"]),
     ("CSV header only", "csv", CSV_HEADER, ["not followed by any data"]),
+    ("CSV field over the csv limit", "csv", CSV_HEADER + "0," + "1" * 200_000 + "\n0.1,2\n", ["run.csv:2", "not a valid CSV line", "field limit"]),
+    ("CSV no such file", "csvpath", "missing.csv", ["missing.csv", "no such file"]),
+    ("CSV folder without timeseries.csv", "csvpath", ".", ["no timeseries.csv", "pamarm simulate --out"]),
+    ("massless arm", "args", ["--load", "0", "--set", "arm.link_mass=0", "--set", "arm.link_inertia_com=0"], ["arm.link_inertia_com", "= 0 kg m^2", "allowed: > 0"]),
     ("CSV all before the step", "csv", CSV_HEADER + "-0.2,1\n-0.1,2\n", ["fewer than two samples", "time 0"]),
 ]
 assert len(CORPUS) >= 40
@@ -164,6 +168,8 @@ def _argv(case, tmp_path):
         blocker = tmp_path / "blocker"
         blocker.write_text("keep me\n")
         return ["simulate", "--duration", "0.2", "--out", str(blocker / "sub")], tmp_path / "none"
+    if kind == "csvpath":
+        return ["plot", str(tmp_path / payload), "--out", str(out / "panels.png")], out
     if kind == "csv":
         f = tmp_path / "run.csv"
         f.write_bytes(payload if isinstance(payload, bytes) else payload.encode())
@@ -178,7 +184,7 @@ def _files(path):
 @pytest.mark.parametrize("case", CORPUS, ids=[c[0] for c in CORPUS])
 def test_malformed_input_is_one_clear_line(case, tmp_path, capsys):
     argv, out = _argv(case, tmp_path)
-    if case[1] == "csv":
+    if case[1] in ("csv", "csvpath"):
         out.mkdir()
     with pytest.raises(SystemExit) if case[0] in ARGPARSE_CASES else _nullcontext() as exc:
         code = main(argv)
@@ -212,7 +218,7 @@ ARGPARSE_CASES = {"theta_alpha not a number", "duration NaN", "load infinite", "
 def test_malformed_input_in_a_real_process(index, tmp_path):
     case = CORPUS[index]
     argv, out = _argv(case, tmp_path)
-    if case[1] == "csv":
+    if case[1] in ("csv", "csvpath"):
         out.mkdir()
     r = subprocess.run([sys.executable, "-m", "pamarm.cli", *argv], capture_output=True, text=True, timeout=120,
                        env=dict(os.environ, PYTHONWARNINGS="error::RuntimeWarning"))
@@ -235,3 +241,26 @@ def test_feasible_stiffness_bounds_are_the_solver_limits(rig):
             with pytest.raises(InfeasibleError):
                 solve_pressures(rig, table, angle, outside)
     assert feasible_stiffness(rig, table, 110 * math.pi / 180) is None
+
+
+def test_a_run_that_fails_at_once_still_reports_in_one_piece(tmp_path, capsys, monkeypatch, rig):
+    # a run that stops within its first control period has no defined metrics (JSON null):
+    # the summary line must still print (it used to raise TypeError on None)
+    import pamarm.sim.engine as engine
+
+    real = engine.simulate
+
+    def failing(r, **kw):
+        res = real(r.replace(sim={"duration": 0.001}), throw=False)
+        res = engine.SimulationResult(**{**res.__dict__, "data": res.data[:1], "status": "nonfinite",
+                                         "metrics": {k: float("nan") for k in res.metrics}})
+        raise engine.SimulationError("simulation stopped at t = 0.0000 s: the state became non-finite", res)
+
+    monkeypatch.setattr(engine, "simulate", failing)
+    code = main(["simulate", "--duration", "0.2", "--out", str(tmp_path / "out"), "--no-plot"])
+    captured = capsys.readouterr()
+    assert code == 1
+    assert "status nonfinite" in captured.out and "nan" in captured.out
+    assert _one_line(captured.err).startswith("pamarm: simulation failed")
+    # nothing is lost: what was computed is written
+    assert (tmp_path / "out" / "timeseries.csv").is_file() and (tmp_path / "out" / "metrics.json").is_file()
