@@ -49,4 +49,7 @@ def coulomb_projection(omega_free, capacity, viscous, inertia, dt):
         return 0.0, -stop_torque
     coulomb = capacity if omega_free > 0.0 else -capacity
     omega_new = (omega_free - dt * coulomb / inertia) / (1.0 + dt * viscous / inertia)
+    # sliding never reverses the motion; at |I ω_free/dt| = capacity to rounding it could, by 1 ulp
+    if omega_new * omega_free < 0.0:
+        omega_new = 0.0
     return omega_new, -coulomb - viscous * omega_new
