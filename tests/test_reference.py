@@ -143,3 +143,16 @@ def test_bad_method_and_tolerance_are_user_errors(rig):
         simulate_reference(rig, rtol=0.5)
     with pytest.raises(PamarmError, match="atol"):
         simulate_reference(rig, atol=-1.0)
+
+
+def test_command_line_selects_the_reference(tmp_path, capsys):
+    import json
+
+    from pamarm.cli import main
+
+    code = main(["simulate", "--duration", "0.1", "--set", "sim.integrator=reference", "--set",
+                 "sim.reference_method=LSODA", "--set", "sim.reference_rtol=1e-6", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["status"] == "ok"
+    assert out["provenance"]["integrator"] == "reference" and out["provenance"]["method"] == "LSODA"
+    assert out["stats"]["restarts"] >= 100  # restarted at every one of the 100 controller ticks

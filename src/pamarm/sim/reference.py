@@ -418,7 +418,7 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
         metrics=metrics,
         rig=rig,
         law=setup.law,
-        stats={"control_samples": rows, "solver_steps": solver_steps, "restarts": restarts,
+        stats={"steps": solver_steps, "control_samples": rows, "solver_steps": solver_steps, "restarts": restarts,
                "mode_switches": switches, "impacts": impacts, "rhs_evaluations": plant.evaluations,
                "kernel_seconds": elapsed},
         provenance={"package": "pamarm", "version": pamarm.__version__, "law": setup.law,
