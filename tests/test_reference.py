@@ -48,6 +48,11 @@ def test_fixed_step_agrees_with_reference_on_paper_cases(rig, law, alpha):
     if law == "energy":
         assert ref.metrics["brake_energy_j"] > 0.3
     assert len(ref) == len(fixed) == 1501
+    # at a quarter of the default step, every metric is within 1 % in the strict sense
+    fine = agreement(simulate(case.replace(sim={"dt": 5e-5})), ref)
+    strict = {k: v for k, v in fine["metrics"].items() if not v[2] <= 0.01}
+    assert not strict, f"at dt = 50 us, metrics differing by more than 1 %: {strict}"
+    assert fine["rms_deg"] < 0.5 * a["rms_deg"]
 
 
 def test_agreement_flags_a_different_run(rig):
