@@ -21,7 +21,8 @@ from pamarm.params import SECTIONS, ParameterError
 from pamarm.sim.engine import muscle_table, simulate
 
 DEG = math.pi / 180.0
-SLOW = settings(max_examples=40, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+#: examples of the simulation properties; raise it for a longer campaign (PAMARM_PROPERTY_EXAMPLES=400)
+SLOW = settings(max_examples=int(os.environ.get("PAMARM_PROPERTY_EXAMPLES", "40")), suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 #: numeric parameters varied around the paper's values (factor 0.5-2, clipped to the bounds)
 VARIED = (

@@ -4,11 +4,17 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from pamarm.control.pressure import InfeasibleError
+from pamarm.params import ParameterError
 
 from pamarm.params import PamarmError
 from pamarm.sim import signals as S
 from pamarm.sim.engine import simulate
 from pamarm.sim.reference import COMPARED_METRICS, agreement, simulate_reference
+from test_properties import scenarios  # the random valid rigs of the property tests
 
 DEG = math.pi / 180.0
 
@@ -161,3 +167,23 @@ def test_command_line_selects_the_reference(tmp_path, capsys):
     assert code == 0 and out["status"] == "ok"
     assert out["provenance"]["integrator"] == "reference" and out["provenance"]["method"] == "LSODA"
     assert out["stats"]["restarts"] >= 100  # restarted at every one of the 100 controller ticks
+
+
+@settings(max_examples=12, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(data=st.data())
+def test_reference_on_random_valid_rigs(rig, data):
+    changes = data.draw(scenarios(rig))
+    changes["sim"]["duration"] = 0.3
+    try:
+        case = rig.replace(**changes)
+        fixed = simulate(case, throw=False)
+    except (ParameterError, InfeasibleError):
+        assume(False)
+        return
+    assume(fixed.ok)
+    ref = simulate_reference(case, method="LSODA", rtol=1e-7, throw=False)
+    assert ref.ok, ref.message
+    assert np.all(np.isfinite(ref.data))
+    assert np.all(ref["tau_brake"] * ref["omega"] <= 1e-12)
+    gained = ref["kinetic_energy"] + ref["potential_energy"] - ref["potential_energy"][0]
+    assert np.max(np.abs(ref["energy_residual"])) <= 1e-4 * np.max(np.abs(gained)) + 1e-9
