@@ -14,8 +14,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/pamarm simulate --controller none --out results/no_brake
-	$(VENV)/bin/pamarm simulate --controller energy --theta-alpha 30 --out results/energy_30
+	$(VENV)/bin/pamarm reproduce --out results
 
 test: $(STAMP)
 	$(PY) -m pytest -q

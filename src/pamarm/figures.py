@@ -183,12 +183,12 @@ def fig11_energy(no_brake, braked, *, theta_alpha_deg: float, duration: float):
 
 
 # standard panels of one run ------------------------------------------------------------------
-#: (panel title, y label, [(signal, label, scale, style)]) in drawing order.
+#: (panel title, y label, [(signal, label, scale, style[, colour])]) in drawing order.
 PANELS = (
     ("angle", "angle [deg]", [("theta", "joint angle", DEG, "-"), ("angle_measured", "encoder", DEG, ":")]),
     ("pressures", "gauge pressure [kPa]", [
-        ("p_flexor", "flexor", 1e-3, "-"), ("p_extensor", "extensor", 1e-3, "-"),
-        ("p_cmd_flexor", "flexor command", 1e-3, ":"), ("p_cmd_extensor", "extensor command", 1e-3, ":")]),
+        ("p_flexor", "flexor", 1e-3, "-", "C0"), ("p_extensor", "extensor", 1e-3, "-", "C1"),
+        ("p_cmd_flexor", "flexor command", 1e-3, ":", "C0"), ("p_cmd_extensor", "extensor command", 1e-3, ":", "C1")]),
     ("muscle forces", "force [N]", [("f_flexor", "flexor F1", 1.0, "-"), ("f_extensor", "extensor F2", 1.0, "-")]),
     ("brake", "torque [N m] / command [V]", [
         ("brake_torque_cmd", "commanded torque tau_m [N m]", 1.0, ":"),
@@ -212,8 +212,8 @@ def panels_figure(run, *, title: str = "", target_rad: float | None = None, sect
     fig, axes = plt.subplots(len(chosen), 1, figsize=(8.0, 2.1 * len(chosen) + 0.6), sharex=True, squeeze=False)
     t = run.time
     for ax, (name, ylabel, series) in zip(axes[:, 0], chosen):
-        for i, (sig, label, scale, style) in enumerate(series):
-            ax.plot(t, _signal(run, sig) * scale, ls=style, lw=1.3, color=f"C{i}", label=label)
+        for i, (sig, label, scale, style, *color) in enumerate(series):
+            ax.plot(t, _signal(run, sig) * scale, ls=style, lw=1.3, color=color[0] if color else f"C{i}", label=label)
         if name == "angle" and target_rad is not None:
             ax.axhline(target_rad * DEG, color="k", ls="--", lw=1, label="desired angle")
             if section_rad:

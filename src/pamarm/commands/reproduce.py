@@ -30,7 +30,7 @@ def run(args) -> int:
     from pamarm.io.measured import load_measured_run
     from pamarm.io.output import prepare_dir
     from pamarm.study.reproduce import reproduce, selected_summary
-    from pamarm.study.selection import parse_weights
+    from pamarm.study.selection import SelectionError, parse_weights
 
     # every user input is checked before any work starts
     weights = parse_weights(args.weights)
@@ -43,8 +43,12 @@ def run(args) -> int:
             sys.stderr.write(f"pamarm reproduce: {msg}\n")
             sys.stderr.flush()
 
-    rep = reproduce(rig, args.out, weights=weights, measured=measured, sensitivity=not args.no_sensitivity,
-                    rig_source=args.rig or "built-in rig tomori2013", command=["pamarm", *sys.argv[1:]],
-                    progress=progress)
+    try:
+        rep = reproduce(rig, args.out, weights=weights, measured=measured, sensitivity=not args.no_sensitivity,
+                        rig_source=args.rig or "built-in rig tomori2013", command=["pamarm", *sys.argv[1:]],
+                        progress=progress)
+    except SelectionError as exc:  # the model failed (not the input): status 1, as a failed simulation
+        sys.stderr.write(f"pamarm: study failed: {exc}\n")
+        return 1
     sys.stdout.write(selected_summary(rep) + "\n")
     return 0

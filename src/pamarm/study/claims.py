@@ -102,6 +102,9 @@ def claim_metrics_trend(sweep, selection, choice_deg) -> list[Claim]:
         f"curves are much flatter there than the paper's Fig 9 suggests (its axes span 1.2-4.8 and 0.4-1.6)."))
     sel = selection.theta_alpha_deg
     near = abs(sel - choice_deg) <= 5
+    band = sweep.rig.sim.settle_band
+    final_err = np.abs(sweep.metric("final_error_deg"))
+    stuck = braked & (final_err > band / DEG)
     flat = _band_text(a[braked][jv[braked] <= 1.01 * jv[i_v]])
     out.append(Claim(
         "Fig 9", f"With the weight on J_v, theta_alpha = {choice_deg:g} deg is the best compromise.",
@@ -111,8 +114,10 @@ def claim_metrics_trend(sweep, selection, choice_deg) -> list[Claim]:
         f"({je[i_e]:.4f} rad s); J_v stays within 1 % of its minimum for theta_alpha in {flat}, so where exactly the "
         f"minimum lies is not robust; the rule with weights {selection.weights.text()} selects {sel:g} deg "
         f"(score {selection.score[selection.index]:.4f} against {selection.score[list(a).index(choice_deg)]:.4f} at "
-        f"{choice_deg:g} deg). Small theta_alpha (< 6 deg) saturates the brake and leaves the arm stuck off target "
-        f"(J_e up to {np.max(je[braked]):.2f} rad s)."))
+        f"{choice_deg:g} deg). "
+        + (f"With theta_alpha in {_band_text(a[stuck])} the brake stops the arm outside the +-{band / DEG:g} deg band "
+           f"and holds it there (J_e up to {np.max(je[stuck]):.2f} rad s)." if stuck.any() else
+           f"No braked case ends outside the +-{band / DEG:g} deg band.")))
     return out
 
 

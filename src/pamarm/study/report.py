@@ -7,6 +7,7 @@ import math
 import platform
 from dataclasses import dataclass
 
+from pamarm.sim.signals import SIGNALS
 from pamarm.study.document import Document
 from pamarm.study.sensitivity import QUANTITIES, SELECTIONS, elasticity
 from pamarm.study.sweep import PAPER_CASES_DEG
@@ -166,8 +167,9 @@ def build_report(inp: ReportInputs) -> Document:
         doc.heading("Measured run")
         m = inp.measured
         meta = "; ".join(f"{k}: {v}" for k, v in m.metadata.items()) or "none"
+        csv_names = {s[0]: s[2] for s in SIGNALS}
         doc.para(f"Source `{m.source}`: {len(m)} samples from {m.time[0]:g} to {m.time[-1]:g} s, columns "
-                 f"{', '.join('`' + k + '`' for k in m.columns)}. Metadata: {meta}.")
+                 f"{', '.join('`' + csv_names[k] + '`' for k in m.columns)}. Metadata: {meta}.")
         mm = inp.measured_metrics
         sim = sweep.case(inp.choice_deg).metrics if inp.choice_deg in sweep.angles_deg else {}
         doc.table(["metric", "measured", f"model, theta_alpha = {inp.choice_deg:g} deg"], [
