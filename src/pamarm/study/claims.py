@@ -12,6 +12,8 @@ from pamarm.metrics import step_metrics
 DEG = math.pi / 180.0
 #: W_k + W_e counts as dissipated once it stays below this fraction of its peak.
 ENERGY_FRACTION = 0.02
+#: A J_v spread over theta_alpha = 10-40 deg below this fraction of the no-brake J_v counts as flat.
+FLAT_SPREAD = 0.05
 
 
 @dataclass(frozen=True)
@@ -91,15 +93,22 @@ def claim_metrics_trend(sweep, selection, choice_deg) -> list[Claim]:
     spread_v = (np.max(jv[mid]) - np.min(jv[mid])) / jv0 if mid.any() else math.nan
     spread_e = (np.max(je[mid]) - np.min(je[mid])) / je0 if mid.any() else math.nan
     lower_v = np.all(jv[braked] < jv0)
+    lower_mid = mid.any() and np.all(jv[mid] < jv0) and np.all(je[mid] < je0)
+    if not lower_mid:
+        verdict = "not reproduced"
+    elif spread_v < FLAT_SPREAD:
+        verdict = "partly reproduced"
+    else:
+        verdict = "reproduced"
     out.append(Claim(
-        "Fig 9", "Both J_v (integration value of speed) and J_e (difference area) fall with the brake and depend "
-        "on theta_alpha, so theta_alpha is a design choice.",
-        "reproduced" if lower_v and np.median(je[braked]) < je0 else "partly reproduced",
+        "Fig 9", "J_v (integration value of speed) and J_e (difference area) are both lower with the brake than "
+        "without, and they change with theta_alpha enough to make it a design choice.", verdict,
         f"no brake: J_v = {jv0:.3f} rad, J_e = {je0:.3f} rad s. Over theta_alpha = 1-{a.max():g} deg J_v lies in "
         f"{np.min(jv[braked]):.3f}-{np.max(jv[braked]):.3f} rad (every case below no brake: {'yes' if lower_v else 'no'}) "
         f"and J_e in {np.min(je[braked]):.3f}-{np.max(je[braked]):.3f} rad s. Over the paper's range 10-40 deg the spread "
-        f"is only {100 * spread_v:.1f} % of the no-brake J_v and {100 * spread_e:.1f} % of the no-brake J_e: the model's "
-        f"curves are much flatter there than the paper's Fig 9 suggests (its axes span 1.2-4.8 and 0.4-1.6)."))
+        f"is {100 * spread_v:.1f} % of the no-brake J_v and {100 * spread_e:.1f} % of the no-brake J_e"
+        + (f" (below {100 * FLAT_SPREAD:g} % for J_v: the model's curves are much flatter there than the paper's Fig 9 "
+           f"suggests, whose axes span 1.2-4.8 and 0.4-1.6)." if spread_v < FLAT_SPREAD else ".")))
     sel = selection.theta_alpha_deg
     near = abs(sel - choice_deg) <= 5
     band = sweep.rig.sim.settle_band
