@@ -26,6 +26,24 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _rig(args):
+    """The rig of the options. The sweep sets theta_alpha itself, so when a changed task leaves the
+    rig's own dissipation section out of range (e.g. ``--target 20`` with the rig's 30 deg), that
+    section is shrunk to the largest allowed value instead of failing."""
+    from pamarm.params import ParameterError
+
+    try:
+        return rig_from_args(args)
+    except ParameterError as exc:
+        if not str(exc).startswith("controller.dissipation_section"):
+            raise
+    args.set = [*args.set, "controller.dissipation_section=1e-6"]
+    rig = rig_from_args(args)
+    span = rig.task.target - rig.task.initial_angle
+    original = rig_from_args(type(args)(rig=args.rig, set=[])).controller.dissipation_section
+    return rig.replace(controller={"dissipation_section": min(original, span)})
+
+
 def run(args) -> int:
     from pamarm.io.measured import load_measured_run
     from pamarm.io.output import prepare_dir
@@ -34,7 +52,7 @@ def run(args) -> int:
 
     # every user input is checked before any work starts
     weights = parse_weights(args.weights)
-    rig = rig_from_args(args)
+    rig = _rig(args)
     measured = load_measured_run(args.experiment) if args.experiment else None
     prepare_dir(args.out)
 

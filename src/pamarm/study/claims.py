@@ -14,6 +14,8 @@ DEG = math.pi / 180.0
 ENERGY_FRACTION = 0.02
 #: A J_v spread over theta_alpha = 10-40 deg below this fraction of the no-brake J_v counts as flat.
 FLAT_SPREAD = 0.05
+#: Top of the energy axis of the paper's Fig 11 [J].
+PAPER_FIG11_TOP_J = 1.6
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,11 @@ def claim_metrics_trend(sweep, selection, choice_deg) -> list[Claim]:
         + (f" (below {100 * FLAT_SPREAD:g} % for J_v: the model's curves are much flatter there than the paper's Fig 9 "
            f"suggests, whose axes span 1.2-4.8 and 0.4-1.6)." if spread_v < FLAT_SPREAD else ".")))
     sel = selection.theta_alpha_deg
+    if choice_deg not in a:
+        out.append(Claim("Fig 9", f"With the weight on J_v, theta_alpha = {choice_deg:g} deg is the best compromise.",
+                         "not checked", f"theta_alpha = {choice_deg:g} deg is outside this task's range "
+                         f"(at most {a.max():g} deg); the rule selects {sel:g} deg"))
+        return out
     near = abs(sel - choice_deg) <= 5
     band = sweep.rig.sim.settle_band
     final_err = np.abs(sweep.metric("final_error_deg"))
@@ -160,7 +167,8 @@ def claim_energy(none_run, brake_run, choice_deg) -> Claim:
         f"W_k + W_e stays below {100 * ENERGY_FRACTION:g} % of its peak from {_f(t0, '.3f')} s (no brake) and "
         f"{_f(t1, '.3f')} s (theta_alpha = {choice_deg:g} deg); at t = 1 s it is {e0:.3f} J against {e1:.4f} J; the "
         f"brake dissipates {w1:.3f} J in total against {w0:.3f} J for the brake left off. The peak of W_k + W_e is "
-        f"{peak:.2f} J, above the 1.6 J end of the paper's Fig 11 axis (the elastic term is largest just after the step)."
+        f"{peak:.2f} J, " + ("above the 1.6 J end of the paper's Fig 11 axis (the elastic term is largest just after the "
+                             "step)." if peak > PAPER_FIG11_TOP_J else "within the paper's Fig 11 axis (0-1.6 J).")
     )
 
 

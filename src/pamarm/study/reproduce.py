@@ -103,7 +103,7 @@ def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None,
         found = run_sensitivity(rig, weights, variants, angles_deg, progress=say)
 
     claims = [C.claim_suppression(none_m, brake_m, none_run, brake_run, rig, choice),
-              *C.claim_metrics_trend(sweep, selection, choice),
+              *C.claim_metrics_trend(sweep, selection, float(PAPER_CHOICE_DEG)),
               C.claim_energy(none_run, brake_run, choice),
               C.claim_model_vs_measured(measured, brake_run, rig, choice)]
     mm = C.measured_metrics(measured, rig) if measured is not None else None
