@@ -278,3 +278,18 @@ def test_cli_progress_quiet_and_errors(tmp_path):
         lines = e.stderr.strip().splitlines()
         assert len(lines) == 1 and needle in lines[0] and "Traceback" not in e.stderr
         assert not (tmp_path / "e").exists()
+
+
+def test_a_task_below_the_paper_range_sweeps_what_it_allows(tmp_path, capsys):
+    from pamarm.cli import main
+
+    assert main(["reproduce", "--target", "20", "--no-sensitivity", "--quiet", "--out", str(tmp_path)]) == 0
+    rows = read_sweep(tmp_path)
+    assert [float(r["theta_alpha_deg"]) for r in rows] == list(range(0, 21))
+    md = (tmp_path / "report.md").read_text()
+    assert "**These conditions differ from the paper's**" in md
+    assert "theta_alpha = 30 deg is outside this task's range (at most 20 deg)" in md
+    jv = np.array([num(r["speed_integral_rad"]) for r in rows])
+    je = np.array([num(r["difference_area_rad_s"]) for r in rows])
+    best = int(np.argmin(0.75 * jv / jv[0] + 0.25 * je / je[0]))
+    assert f"selected theta_alpha = {best} deg" in capsys.readouterr().out

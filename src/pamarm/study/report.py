@@ -3,6 +3,7 @@ verdicts, the sensitivity to calibrated parameters, assumptions and provenance."
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import platform
 from dataclasses import dataclass
@@ -91,8 +92,6 @@ def case_row(sweep, selection, i: int) -> list[str]:
 
 def _param_value(rig, key):
     section, name = key.split(".", 1)
-    import dataclasses
-
     obj = getattr(rig, section)
     meta = {f.name: f.metadata for f in dataclasses.fields(obj)}[name]
     return getattr(obj, name), meta["unit"], meta["doc"]

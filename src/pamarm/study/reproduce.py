@@ -16,13 +16,14 @@ from typing import Callable
 import pamarm
 from pamarm.figures import fig8_angle_cases, fig9_sweep, fig10_comparison, fig11_energy, figure_png
 from pamarm.io.config import rig_hash, rig_to_toml
-from pamarm.io.output import atomic_write_text, atomic_write_bytes, prepare_dir
+from pamarm.io.output import atomic_write_bytes, atomic_write_text, prepare_dir
 from pamarm.params import Rig
 from pamarm.sim.engine import simulate
 from pamarm.study import claims as C
 from pamarm.study.report import ReportInputs, build_report
 from pamarm.study.selection import Weights, select_from_sweep
-from pamarm.study.sensitivity import DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, run_sensitivity, study_quantities
+from pamarm.study.sensitivity import (DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, run_sensitivity,
+                                     study_quantities)
 from pamarm.study.sweep import PAPER_CASES_DEG, PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, case_rig, run_sweep, sweep_csv
 
 DEG = math.pi / 180.0
