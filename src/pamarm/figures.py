@@ -178,7 +178,7 @@ def fig11_energy(no_brake, braked, *, theta_alpha_deg: float, duration: float):
     inset.tick_params(labelsize=7)
     inset.set_xlabel("time [s]", fontsize=7)
     inset.set_ylabel("W_k + W_e [J], log", fontsize=7)
-    inset.grid(alpha=0.3, which="both")
+    inset.grid(alpha=0.3)
     return fig
 
 
