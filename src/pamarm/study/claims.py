@@ -12,6 +12,10 @@ from pamarm.metrics import step_metrics
 DEG = math.pi / 180.0
 #: W_k + W_e counts as dissipated once it stays below this fraction of its peak.
 ENERGY_FRACTION = 0.02
+#: A J_v spread over theta_alpha = 10-40 deg below this fraction of the no-brake J_v counts as flat.
+FLAT_SPREAD = 0.05
+#: Top of the energy axis of the paper's Fig 11 [J].
+PAPER_FIG11_TOP_J = 1.6
 
 
 @dataclass(frozen=True)
@@ -91,17 +95,32 @@ def claim_metrics_trend(sweep, selection, choice_deg) -> list[Claim]:
     spread_v = (np.max(jv[mid]) - np.min(jv[mid])) / jv0 if mid.any() else math.nan
     spread_e = (np.max(je[mid]) - np.min(je[mid])) / je0 if mid.any() else math.nan
     lower_v = np.all(jv[braked] < jv0)
+    lower_mid = mid.any() and np.all(jv[mid] < jv0) and np.all(je[mid] < je0)
+    if not lower_mid:
+        verdict = "not reproduced"
+    elif spread_v < FLAT_SPREAD:
+        verdict = "partly reproduced"
+    else:
+        verdict = "reproduced"
     out.append(Claim(
-        "Fig 9", "Both J_v (integration value of speed) and J_e (difference area) fall with the brake and depend "
-        "on theta_alpha, so theta_alpha is a design choice.",
-        "reproduced" if lower_v and np.median(je[braked]) < je0 else "partly reproduced",
+        "Fig 9", "J_v (integration value of speed) and J_e (difference area) are both lower with the brake than "
+        "without, and they change with theta_alpha enough to make it a design choice.", verdict,
         f"no brake: J_v = {jv0:.3f} rad, J_e = {je0:.3f} rad s. Over theta_alpha = 1-{a.max():g} deg J_v lies in "
         f"{np.min(jv[braked]):.3f}-{np.max(jv[braked]):.3f} rad (every case below no brake: {'yes' if lower_v else 'no'}) "
         f"and J_e in {np.min(je[braked]):.3f}-{np.max(je[braked]):.3f} rad s. Over the paper's range 10-40 deg the spread "
-        f"is only {100 * spread_v:.1f} % of the no-brake J_v and {100 * spread_e:.1f} % of the no-brake J_e: the model's "
-        f"curves are much flatter there than the paper's Fig 9 suggests (its axes span 1.2-4.8 and 0.4-1.6)."))
+        f"is {100 * spread_v:.1f} % of the no-brake J_v and {100 * spread_e:.1f} % of the no-brake J_e"
+        + (f" (below {100 * FLAT_SPREAD:g} % for J_v: the model's curves are much flatter there than the paper's Fig 9 "
+           f"suggests, whose axes span 1.2-4.8 and 0.4-1.6)." if spread_v < FLAT_SPREAD else ".")))
     sel = selection.theta_alpha_deg
+    if choice_deg not in a:
+        out.append(Claim("Fig 9", f"With the weight on J_v, theta_alpha = {choice_deg:g} deg is the best compromise.",
+                         "not checked", f"theta_alpha = {choice_deg:g} deg is outside this task's range "
+                         f"(at most {a.max():g} deg); the rule selects {sel:g} deg"))
+        return out
     near = abs(sel - choice_deg) <= 5
+    band = sweep.rig.sim.settle_band
+    final_err = np.abs(sweep.metric("final_error_deg"))
+    stuck = braked & (final_err > band / DEG)
     flat = _band_text(a[braked][jv[braked] <= 1.01 * jv[i_v]])
     out.append(Claim(
         "Fig 9", f"With the weight on J_v, theta_alpha = {choice_deg:g} deg is the best compromise.",
@@ -111,8 +130,10 @@ def claim_metrics_trend(sweep, selection, choice_deg) -> list[Claim]:
         f"({je[i_e]:.4f} rad s); J_v stays within 1 % of its minimum for theta_alpha in {flat}, so where exactly the "
         f"minimum lies is not robust; the rule with weights {selection.weights.text()} selects {sel:g} deg "
         f"(score {selection.score[selection.index]:.4f} against {selection.score[list(a).index(choice_deg)]:.4f} at "
-        f"{choice_deg:g} deg). Small theta_alpha (< 6 deg) saturates the brake and leaves the arm stuck off target "
-        f"(J_e up to {np.max(je[braked]):.2f} rad s)."))
+        f"{choice_deg:g} deg). "
+        + (f"With theta_alpha in {_band_text(a[stuck])} the brake stops the arm outside the +-{band / DEG:g} deg band "
+           f"and holds it there (J_e up to {np.max(je[stuck]):.2f} rad s)." if stuck.any() else
+           f"No braked case ends outside the +-{band / DEG:g} deg band.")))
     return out
 
 
@@ -146,7 +167,8 @@ def claim_energy(none_run, brake_run, choice_deg) -> Claim:
         f"W_k + W_e stays below {100 * ENERGY_FRACTION:g} % of its peak from {_f(t0, '.3f')} s (no brake) and "
         f"{_f(t1, '.3f')} s (theta_alpha = {choice_deg:g} deg); at t = 1 s it is {e0:.3f} J against {e1:.4f} J; the "
         f"brake dissipates {w1:.3f} J in total against {w0:.3f} J for the brake left off. The peak of W_k + W_e is "
-        f"{peak:.2f} J, above the 1.6 J end of the paper's Fig 11 axis (the elastic term is largest just after the step)."
+        f"{peak:.2f} J, " + ("above the 1.6 J end of the paper's Fig 11 axis (the elastic term is largest just after the "
+                             "step)." if peak > PAPER_FIG11_TOP_J else "within the paper's Fig 11 axis (0-1.6 J).")
     )
 
 

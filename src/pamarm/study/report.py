@@ -3,10 +3,12 @@ verdicts, the sensitivity to calibrated parameters, assumptions and provenance."
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import platform
 from dataclasses import dataclass
 
+from pamarm.sim.signals import SIGNALS
 from pamarm.study.document import Document
 from pamarm.study.sensitivity import QUANTITIES, SELECTIONS, elasticity
 from pamarm.study.sweep import PAPER_CASES_DEG
@@ -90,8 +92,6 @@ def case_row(sweep, selection, i: int) -> list[str]:
 
 def _param_value(rig, key):
     section, name = key.split(".", 1)
-    import dataclasses
-
     obj = getattr(rig, section)
     meta = {f.name: f.metadata for f in dataclasses.fields(obj)}[name]
     return getattr(obj, name), meta["unit"], meta["doc"]
@@ -166,8 +166,9 @@ def build_report(inp: ReportInputs) -> Document:
         doc.heading("Measured run")
         m = inp.measured
         meta = "; ".join(f"{k}: {v}" for k, v in m.metadata.items()) or "none"
+        csv_names = {s[0]: s[2] for s in SIGNALS}
         doc.para(f"Source `{m.source}`: {len(m)} samples from {m.time[0]:g} to {m.time[-1]:g} s, columns "
-                 f"{', '.join('`' + k + '`' for k in m.columns)}. Metadata: {meta}.")
+                 f"{', '.join('`' + csv_names[k] + '`' for k in m.columns)}. Metadata: {meta}.")
         mm = inp.measured_metrics
         sim = sweep.case(inp.choice_deg).metrics if inp.choice_deg in sweep.angles_deg else {}
         doc.table(["metric", "measured", f"model, theta_alpha = {inp.choice_deg:g} deg"], [

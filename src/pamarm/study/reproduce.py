@@ -16,13 +16,14 @@ from typing import Callable
 import pamarm
 from pamarm.figures import fig8_angle_cases, fig9_sweep, fig10_comparison, fig11_energy, figure_png
 from pamarm.io.config import rig_hash, rig_to_toml
-from pamarm.io.output import atomic_write_text, atomic_write_bytes, prepare_dir
+from pamarm.io.output import atomic_write_bytes, atomic_write_text, prepare_dir
 from pamarm.params import Rig
 from pamarm.sim.engine import simulate
 from pamarm.study import claims as C
 from pamarm.study.report import ReportInputs, build_report
 from pamarm.study.selection import Weights, select_from_sweep
-from pamarm.study.sensitivity import DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, run_sensitivity, study_quantities
+from pamarm.study.sensitivity import (DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, run_sensitivity,
+                                     study_quantities)
 from pamarm.study.sweep import PAPER_CASES_DEG, PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, case_rig, run_sweep, sweep_csv
 
 DEG = math.pi / 180.0
@@ -103,7 +104,7 @@ def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None,
         found = run_sensitivity(rig, weights, variants, angles_deg, progress=say)
 
     claims = [C.claim_suppression(none_m, brake_m, none_run, brake_run, rig, choice),
-              *C.claim_metrics_trend(sweep, selection, choice),
+              *C.claim_metrics_trend(sweep, selection, float(PAPER_CHOICE_DEG)),
               C.claim_energy(none_run, brake_run, choice),
               C.claim_model_vs_measured(measured, brake_run, rig, choice)]
     mm = C.measured_metrics(measured, rig) if measured is not None else None
