@@ -106,6 +106,8 @@ CORPUS = [
     ("theta_alpha zero", "args", ["--theta-alpha", "0"], ["--theta-alpha", "0", "(0, theta_d]"]),
     ("theta_alpha negative", "args", ["--theta-alpha", "-10"], ["--theta-alpha", "-10", "(0, theta_d]"]),
     ("theta_alpha above theta_d", "args", ["--theta-alpha", "70"], ["controller.dissipation_section", "70", "(0, theta_d - theta_0 = 60] deg"]),
+    ("theta_alpha beyond 180 deg", "args", ["--theta-alpha", "200"], ["controller.dissipation_section", "in degrees: 200 outside (0, 180]"]),
+    ("target beyond 180 deg", "args", ["--target", "200"], ["task.target", "in degrees: 200 outside [-180, 180]"]),
     ("theta_alpha not a number", "args", ["--theta-alpha", "thirty"], ["--theta-alpha", "thirty", "number"]),
     # --- command-line options
     ("duration NaN", "args", ["--duration", "nan"], ["--duration", "nan", "finite number"]),

@@ -59,7 +59,11 @@ def _check_number(section: str, name: str, value: Any, meta: dict) -> float | in
         raise ParameterError(f"{key} = {value}{unit} is not finite; allowed range {_fmt_range(meta)}")
     lo, hi = meta["bounds"]
     if value < lo or value > hi or (meta.get("open_lo") and value <= lo):
-        raise ParameterError(f"{key} = {value:g}{unit} is outside the allowed range {_fmt_range(meta)}")
+        in_deg = ""
+        if meta["unit"] == "rad":  # angles are typed in degrees on the command line
+            left = "(" if meta.get("open_lo") else "["
+            in_deg = f"; in degrees: {value / DEG:.6g} outside {left}{lo / DEG:.6g}, {hi / DEG:.6g}]"
+        raise ParameterError(f"{key} = {value:g}{unit} is outside the allowed range {_fmt_range(meta)}{in_deg}")
     return value
 
 
