@@ -367,11 +367,16 @@ class Rig:
             for k, v in fields_.items():
                 if k not in {f.name for f in dataclasses.fields(SECTIONS[section])}:
                     raise ParameterError(
-                        f"unknown key {section}.{k}; known keys of [{section}]: "
+                        f"unknown key {section}.{_printable(str(k))}; known keys of [{section}]: "
                         f"{', '.join(f.name for f in dataclasses.fields(SECTIONS[section]))}"
                     )
                 d[section][k] = v
         return rig_from_dict(d)
+
+
+def _printable(name: str) -> str:
+    """A key as typed, or quoted with escapes if it holds control characters (one-line messages)."""
+    return name if name.isprintable() else repr(name)
 
 
 def rig_from_dict(data: dict) -> Rig:
@@ -380,7 +385,7 @@ def rig_from_dict(data: dict) -> Rig:
         raise ParameterError(f"a rig must be a table of sections, got {type(data).__name__}")
     unknown = set(data) - set(SECTIONS)
     if unknown:
-        raise ParameterError(f"unknown section [{sorted(unknown)[0]}]; known sections: {', '.join(SECTIONS)}")
+        raise ParameterError(f"unknown section [{_printable(sorted(unknown)[0])}]; known sections: {', '.join(SECTIONS)}")
     missing = [s for s in SECTIONS if s not in data]
     if missing:
         raise ParameterError(f"missing section [{missing[0]}]")
@@ -392,7 +397,7 @@ def rig_from_dict(data: dict) -> Rig:
         fields_ = {f.name: f for f in dataclasses.fields(cls)}
         extra = sorted(set(table) - set(fields_))
         if extra:
-            raise ParameterError(f"unknown key {name}.{extra[0]}; known keys of [{name}]: {', '.join(fields_)}")
+            raise ParameterError(f"unknown key {name}.{_printable(extra[0])}; known keys of [{name}]: {', '.join(fields_)}")
         absent = [k for k, f in fields_.items() if k not in table and not f.metadata.get("table")]
         if absent:
             f = fields_[absent[0]]
