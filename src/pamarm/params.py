@@ -59,7 +59,11 @@ def _check_number(section: str, name: str, value: Any, meta: dict) -> float | in
         raise ParameterError(f"{key} = {value}{unit} is not finite; allowed range {_fmt_range(meta)}")
     lo, hi = meta["bounds"]
     if value < lo or value > hi or (meta.get("open_lo") and value <= lo):
-        raise ParameterError(f"{key} = {value:g}{unit} is outside the allowed range {_fmt_range(meta)}")
+        in_deg = ""
+        if meta["unit"] == "rad":  # angles are typed in degrees on the command line
+            left = "(" if meta.get("open_lo") else "["
+            in_deg = f"; in degrees: {value / DEG:.6g} outside {left}{lo / DEG:.6g}, {hi / DEG:.6g}]"
+        raise ParameterError(f"{key} = {value:g}{unit} is outside the allowed range {_fmt_range(meta)}{in_deg}")
     return value
 
 
@@ -276,7 +280,9 @@ class SimParams(_Section):
     SECTION = "sim"
     dt: float = _p("s", 0.0, 0.01, "integration step", open_lo=True)
     duration: float = _p("s", 0.0, 3600.0, "simulated horizon after the step command", open_lo=True)
-    integrator: str = _choice(("fixed",), "integration path")
+    integrator: str = _choice(("fixed", "reference"), "integration path")
+    reference_method: str = _choice(("Radau", "LSODA", "BDF"), "solve_ivp method of the reference integrator")
+    reference_rtol: float = _p("", 1e-12, 1e-3, "relative tolerance of the reference integrator")
     settle_band: float = _p("rad", 1e-6, 1.0, "half-width of the settling band")
 
 
@@ -313,6 +319,11 @@ class Rig:
         if abs(ratio - round(ratio)) > 1e-6 * ratio:
             raise ParameterError(
                 f"sim.dt = {s.dt:g} s must divide controller.sample_period = {c.sample_period:g} s into a whole number of steps"
+            )
+        if not self.inertia > 0.0:
+            raise ParameterError(
+                f"the arm's inertia arm.link_inertia_com + arm.link_mass * arm.link_com^2 + load mass * "
+                f"arm.link_length^2 = {self.inertia:g} kg m^2; allowed: > 0 (give the link a mass or an inertia)"
             )
         for name in ("target", "initial_angle"):
             v = getattr(t, name)
@@ -356,11 +367,16 @@ class Rig:
             for k, v in fields_.items():
                 if k not in {f.name for f in dataclasses.fields(SECTIONS[section])}:
                     raise ParameterError(
-                        f"unknown key {section}.{k}; known keys of [{section}]: "
+                        f"unknown key {section}.{_printable(str(k))}; known keys of [{section}]: "
                         f"{', '.join(f.name for f in dataclasses.fields(SECTIONS[section]))}"
                     )
                 d[section][k] = v
         return rig_from_dict(d)
+
+
+def _printable(name: str) -> str:
+    """A key as typed, or quoted with escapes if it holds control characters (one-line messages)."""
+    return name if name.isprintable() else repr(name)
 
 
 def rig_from_dict(data: dict) -> Rig:
@@ -369,7 +385,7 @@ def rig_from_dict(data: dict) -> Rig:
         raise ParameterError(f"a rig must be a table of sections, got {type(data).__name__}")
     unknown = set(data) - set(SECTIONS)
     if unknown:
-        raise ParameterError(f"unknown section [{sorted(unknown)[0]}]; known sections: {', '.join(SECTIONS)}")
+        raise ParameterError(f"unknown section [{_printable(sorted(unknown)[0])}]; known sections: {', '.join(SECTIONS)}")
     missing = [s for s in SECTIONS if s not in data]
     if missing:
         raise ParameterError(f"missing section [{missing[0]}]")
@@ -381,7 +397,7 @@ def rig_from_dict(data: dict) -> Rig:
         fields_ = {f.name: f for f in dataclasses.fields(cls)}
         extra = sorted(set(table) - set(fields_))
         if extra:
-            raise ParameterError(f"unknown key {name}.{extra[0]}; known keys of [{name}]: {', '.join(fields_)}")
+            raise ParameterError(f"unknown key {name}.{_printable(extra[0])}; known keys of [{name}]: {', '.join(fields_)}")
         absent = [k for k, f in fields_.items() if k not in table and not f.metadata.get("table")]
         if absent:
             f = fields_[absent[0]]
