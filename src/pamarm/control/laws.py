@@ -38,7 +38,7 @@ OUT_VOLTAGE, OUT_TORQUE, OUT_ACTIVE, OUT_KINETIC, OUT_ELASTIC = range(5)
 OUT_SIZE = 5
 
 
-@jit
+@jit(inline="always")
 def vibration_energy(params, frame):
     """(W_k, W_e) from sensor values, paper eqs (1)-(10).
 
@@ -62,7 +62,7 @@ def vibration_energy(params, frame):
     return kinetic, elastic
 
 
-@jit
+@jit(inline="always")
 def brake_law_step(law, params, state, frame, map_voltage, map_yield, out):
     """One control sample of brake law ``law``: fills ``out`` (voltage, commanded torque, ...).
 

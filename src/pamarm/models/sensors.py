@@ -24,7 +24,7 @@ def quantise(value, resolution):
     return resolution * math.floor(value / resolution + 0.5)
 
 
-@jit
+@jit(inline="always")
 def measure(frame, theta, omega, force_flexor, force_extensor, gauge_flexor, gauge_extensor,
             resolution, velocity_mode, previous_angle, period, noise, noise_row, angle_noise, force_noise,
             pressure_noise):

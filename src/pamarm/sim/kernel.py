@@ -44,7 +44,7 @@ PLANT_SIZE = len(PLANT_FIELDS)
 STATUS_OK, STATUS_NONFINITE, STATUS_PRESSURE, STATUS_ANGLE = 0, 1, 2, 3
 
 
-@jit
+@jit(inline="always")
 def muscle_pair(pp, table, theta, p_flexor, p_extensor):
     """Forces, volumes (with dead volume) and dV/dx of both sides at angle θ, absolute pressures."""
     e1, e2 = contractions(theta, pp[PP_XN], pp[PP_RADIUS], pp[PP_THETA_N], pp[PP_LTOT])
@@ -56,7 +56,7 @@ def muscle_pair(pp, table, theta, p_flexor, p_extensor):
     return f1, f2, v1 + pp[PP_VDEAD], v2 + pp[PP_VDEAD], a1, a2
 
 
-@jit
+@jit(inline="always")
 def plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in1, valve_in2, yield_cmd,
                decay_valve, decay_coil):
     """Advance the plant by one step with held inputs. Returns the new state and the torques used.
@@ -131,6 +131,7 @@ def simulate_kernel(pp, table, map_voltage, map_yield, law, cp, cs, noise, n_per
     status = STATUS_OK
     steps = 0
     rows = 0
+    slot = 0
     for k in range(n_periods + 1):
         if not (math.isfinite(theta) and math.isfinite(omega) and math.isfinite(p1) and math.isfinite(p2)
                 and math.isfinite(pv1) and math.isfinite(pv2) and math.isfinite(yield_torque)):
@@ -148,10 +149,12 @@ def simulate_kernel(pp, table, map_voltage, map_yield, law, cp, cs, noise, n_per
                                  previous_angle, period, noise, k, pp[PP_ANGLE_NOISE], pp[PP_FORCE_NOISE],
                                  pp[PP_PRESSURE_NOISE])
         brake_law_step(law, cp, cs, frame, map_voltage, map_yield, law_out)
-        slot = k % (delay_periods + 1)
+        # ring buffer: slot = k mod (L+1) holds this sample's command, late = (k − L) mod (L+1) the one
+        # issued L samples ago (counters instead of integer division, which is slow)
         ring[slot, 0] = p_target[0]
         ring[slot, 1] = p_target[1]
-        late = (k - delay_periods) % (delay_periods + 1)
+        late = slot + 1 if slot < delay_periods else 0
+        slot = late
         valve_in1 = patm + min(max(ring[late, 0], 0.0), pmax)
         valve_in2 = patm + min(max(ring[late, 1], 0.0), pmax)
         yield_cmd = interp_map(law_out[OUT_VOLTAGE], map_voltage, map_yield)
@@ -163,37 +166,36 @@ def simulate_kernel(pp, table, map_voltage, map_yield, law, cp, cs, noise, n_per
             if j == 0:
                 kinetic = 0.5 * inertia * omega * omega
                 potential = potential_energy(theta, gm)
-                row = out[k]
-                row[S.SIG_TIME] = k * period
-                row[S.SIG_THETA] = theta
-                row[S.SIG_OMEGA] = omega
-                row[S.SIG_P_FLEXOR] = p1 - patm
-                row[S.SIG_P_EXTENSOR] = p2 - patm
-                row[S.SIG_PV_FLEXOR] = pv1 - patm
-                row[S.SIG_PV_EXTENSOR] = pv2 - patm
-                row[S.SIG_PCMD_FLEXOR] = p_target[0]
-                row[S.SIG_PCMD_EXTENSOR] = p_target[1]
-                row[S.SIG_F_FLEXOR] = f1
-                row[S.SIG_F_EXTENSOR] = f2
-                row[S.SIG_BRAKE_CMD] = law_out[OUT_VOLTAGE]
-                row[S.SIG_BRAKE_TORQUE_CMD] = law_out[OUT_TORQUE]
-                row[S.SIG_BRAKE_CAPACITY] = pp[PP_TOFF] + yield_torque
-                row[S.SIG_TAU_MUSCLE] = tau_m
-                row[S.SIG_TAU_BRAKE] = tau_b
-                row[S.SIG_TAU_DAMPING] = tau_d
-                row[S.SIG_TAU_GRAVITY] = tau_g
-                row[S.SIG_TAU_STOP] = tau_s
-                row[S.SIG_KINETIC] = kinetic
-                row[S.SIG_POTENTIAL] = potential
-                row[S.SIG_ELASTIC] = law_out[OUT_ELASTIC]
-                row[S.SIG_VIBRATION] = law_out[OUT_KINETIC] + law_out[OUT_ELASTIC]
-                row[S.SIG_WORK_MUSCLE] = work_muscle
-                row[S.SIG_WORK_BRAKE] = work_brake
-                row[S.SIG_WORK_DAMPING] = work_damping
-                row[S.SIG_WORK_STOP] = work_stop
-                row[S.SIG_RESIDUAL] = kinetic + potential - energy0 - (work_muscle + work_brake + work_damping + work_stop)
-                row[S.SIG_BRAKE_ACTIVE] = law_out[OUT_ACTIVE]
-                row[S.SIG_ANGLE_MEASURED] = previous_angle
+                out[k, S.SIG_TIME] = k * period
+                out[k, S.SIG_THETA] = theta
+                out[k, S.SIG_OMEGA] = omega
+                out[k, S.SIG_P_FLEXOR] = p1 - patm
+                out[k, S.SIG_P_EXTENSOR] = p2 - patm
+                out[k, S.SIG_PV_FLEXOR] = pv1 - patm
+                out[k, S.SIG_PV_EXTENSOR] = pv2 - patm
+                out[k, S.SIG_PCMD_FLEXOR] = p_target[0]
+                out[k, S.SIG_PCMD_EXTENSOR] = p_target[1]
+                out[k, S.SIG_F_FLEXOR] = f1
+                out[k, S.SIG_F_EXTENSOR] = f2
+                out[k, S.SIG_BRAKE_CMD] = law_out[OUT_VOLTAGE]
+                out[k, S.SIG_BRAKE_TORQUE_CMD] = law_out[OUT_TORQUE]
+                out[k, S.SIG_BRAKE_CAPACITY] = pp[PP_TOFF] + yield_torque
+                out[k, S.SIG_TAU_MUSCLE] = tau_m
+                out[k, S.SIG_TAU_BRAKE] = tau_b
+                out[k, S.SIG_TAU_DAMPING] = tau_d
+                out[k, S.SIG_TAU_GRAVITY] = tau_g
+                out[k, S.SIG_TAU_STOP] = tau_s
+                out[k, S.SIG_KINETIC] = kinetic
+                out[k, S.SIG_POTENTIAL] = potential
+                out[k, S.SIG_ELASTIC] = law_out[OUT_ELASTIC]
+                out[k, S.SIG_VIBRATION] = law_out[OUT_KINETIC] + law_out[OUT_ELASTIC]
+                out[k, S.SIG_WORK_MUSCLE] = work_muscle
+                out[k, S.SIG_WORK_BRAKE] = work_brake
+                out[k, S.SIG_WORK_DAMPING] = work_damping
+                out[k, S.SIG_WORK_STOP] = work_stop
+                out[k, S.SIG_RESIDUAL] = kinetic + potential - energy0 - (work_muscle + work_brake + work_damping + work_stop)
+                out[k, S.SIG_BRAKE_ACTIVE] = law_out[OUT_ACTIVE]
+                out[k, S.SIG_ANGLE_MEASURED] = previous_angle
                 rows = k + 1
             if k == n_periods:
                 break  # the last row only reports the final state
