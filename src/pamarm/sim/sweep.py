@@ -41,6 +41,7 @@ MAX_CASES = 10_000_000
 DESIGNS = ("lhs", "sobol")
 EXECUTORS = ("processes", "threads")
 SCHEMA_KEY = b"pamarm.sweep"
+CONNECT_TIMEOUT_S = 5  # waiting for a Dask scheduler
 
 
 class SweepError(PamarmError, RuntimeError):
@@ -534,7 +535,7 @@ def _dask_results(tasks: list[dict], scheduler: str, fingerprint: str) -> Iterab
     except ImportError:
         raise SweepError("--scheduler needs dask.distributed: pip install 'pamarm[distributed]'") from None
     try:
-        client = Client(scheduler, timeout=10)
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
     except (OSError, TimeoutError) as exc:
         raise SweepError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     try:

@@ -1,0 +1,174 @@
+"""pamarm sweep: designs, failed cases, identical tables whatever the workers, resume after SIGKILL."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from pamarm.cli import main
+from pamarm.io.config import load_rig
+from pamarm.metrics import METRIC_KEYS
+from pamarm.params import ParameterError
+from pamarm.sim import sweep as W
+from pamarm.sim.engine import simulate
+
+SHORT = ["--duration", "0.3"]
+
+
+def _table(path):
+    return pq.read_table(path)
+
+
+def _nan_safe(v):
+    if isinstance(v, float) and np.isnan(v):
+        return "nan"
+    if isinstance(v, list):
+        return [_nan_safe(x) for x in v]
+    return v
+
+
+def same_table(a, b) -> bool:
+    """Same schema and the very same values (bit for bit; NaN equals NaN)."""
+    rows = lambda t: [{k: _nan_safe(v) for k, v in r.items()} for r in t.to_pylist()]  # noqa: E731
+    return a.schema.equals(b.schema) and rows(a) == rows(b)
+
+
+def test_grid_parsing_includes_stop_and_coerces_types():
+    a = W.parse_param("brake.coil_time_constant=0.005:0.02:0.005")
+    assert a.values == pytest.approx((0.005, 0.01, 0.015, 0.02))
+    assert W.parse_param("muscle.table_points=500,1000").values == (500, 1000)
+    assert W.parse_param("controller.law=none,energy").values == ("none", "energy")
+    for bad in ("brake.nope=1,2", "brake.coil_time_constant=0.1:0.0:0.01", "controller.law=fast",
+                "brake.coil_time_constant=1:2", "nosection=1"):
+        with pytest.raises(ParameterError):
+            W.parse_param(bad)
+    with pytest.raises(ParameterError, match="cannot be sampled"):
+        W.parse_sample("controller.law=0:1")
+    with pytest.raises(ParameterError, match="below"):
+        W.parse_sample("task.load=5:5")
+
+
+@pytest.mark.parametrize("design", ["lhs", "sobol"])
+def test_random_designs_fill_the_box_and_are_seeded(design):
+    ranges = [W.parse_sample("task.load=4:12"), W.parse_sample("brake.coil_time_constant=0.01:0.03")]
+    pts = np.array(W.sample_points(ranges, 64, 7, design))
+    assert pts.shape == (64, 2)
+    assert np.all((pts[:, 0] >= 4) & (pts[:, 0] <= 12)) and np.all((pts[:, 1] >= 0.01) & (pts[:, 1] <= 0.03))
+    if design == "lhs":  # one point in each of the 64 strata of every axis
+        assert sorted(np.floor((pts[:, 0] - 4) / 8 * 64).astype(int)) == list(range(64))
+    assert np.array_equal(pts, np.array(W.sample_points(ranges, 64, 7, design)))
+    assert not np.array_equal(pts, np.array(W.sample_points(ranges, 64, 8, design)))
+
+
+def test_rows_equal_single_simulations_and_failures_are_recorded(tmp_path, capsys):
+    out = tmp_path / "s.parquet"
+    code = main(["sweep", *SHORT, "--param", "task.load=6,9.6", "--param", "brake.coil_time_constant=0.01,-1",
+                 "--param", "pneumatics.sonic_conductance=4e-9,1e-5",
+                 "--set", "sim.dt=0.001", "--out", str(out), "--workers", "1", "--json"])
+    assert code == 0
+    report = json.loads(capsys.readouterr().out)
+    t = _table(out).to_pylist()
+    assert [r["case"] for r in t] == list(range(8)) and report["cases"] == 8
+    rig = load_rig(overrides=["sim.duration=0.3"])
+    for r in t:
+        if r["brake.coil_time_constant"] < 0:
+            assert r["status"] == "invalid" and "brake.coil_time_constant" in r["message"]
+            assert all(np.isnan(r[k]) for k in METRIC_KEYS)
+            continue
+        if r["pneumatics.sonic_conductance"] == 1e-5:  # the explicit pressure update is unstable here
+            assert r["status"] != "ok" and "stopped" in r["message"], r
+            continue
+        ref = simulate(rig.replace(task={"load": r["task.load"]}, brake={"coil_time_constant": r["brake.coil_time_constant"]},
+                                   sim={"dt": 0.001}))
+        assert r["status"] == "ok" and r["message"] == ""
+        for k in METRIC_KEYS:
+            assert r[k] == ref.metrics[k] or (np.isnan(r[k]) and np.isnan(ref.metrics[k])), k
+    assert report["ok"] == 2 and report["failed"] == 6
+
+
+def test_identical_tables_whatever_workers_or_executor(tmp_path):
+    args = ["sweep", *SHORT, "--sample", "task.load=4:12", "--sample", "pneumatics.valve_time_constant=0.01:0.04",
+            "--n", "12", "--seed", "3", "--chunk-size", "2", "--series", "theta", "--series-every", "50", "--quiet"]
+    tables = []
+    for extra in (["--workers", "1"], ["--workers", "2"], ["--workers", "2", "--executor", "threads"]):
+        out = tmp_path / f"{'_'.join(extra)}.parquet"
+        assert main([*args, "--out", str(out), *extra]) == 0
+        tables.append(_table(out))
+    assert tables[0].num_rows == 12
+    assert all(same_table(t, tables[0]) for t in tables[1:])
+    series = tables[0].column("series_theta").to_pylist()
+    assert len(series[0]) == 7  # 301 control samples, every 50th
+    assert not (tmp_path / "--workers_1.parquet.parts").exists()  # parts removed once assembled
+
+
+def test_progress_with_rate_and_eta_on_stderr(tmp_path, capsys):
+    assert main(["sweep", *SHORT, "--param", "task.load=5:8:1", "--out", str(tmp_path / "p.parquet"),
+                 "--workers", "1", "--chunk-size", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "4/4" in err and "run/s" in err and "<00:00" in err  # tqdm: count, rate and remaining time
+
+
+def test_user_errors_exit_2_with_one_line(tmp_path, capsys):
+    out = tmp_path / "e.parquet"
+    for argv in (["--param", "brake.nope=1"], ["--sample", "task.load=1:2"], [],
+                 ["--param", "task.load=1,2", "--scheduler", "tcp://127.0.0.1:9"]):
+        assert main(["sweep", *SHORT, *argv, "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("pamarm: error:"), err
+    assert not out.exists()
+
+
+def test_rerun_is_a_no_op_and_other_arguments_are_refused(tmp_path, capsys):
+    out = tmp_path / "r.parquet"
+    base = ["sweep", *SHORT, "--param", "task.load=6,7", "--out", str(out), "--workers", "1", "--quiet", "--json"]
+    assert main(base) == 0
+    first = _table(out)
+    capsys.readouterr()
+    assert main(base) == 0
+    assert json.loads(capsys.readouterr().out)["computed_cases"] == 0
+    assert same_table(_table(out), first)
+    assert main([*base[:4], "task.load=6,8", *base[5:]]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main([*base[:4], "task.load=6,8", *base[5:], "--overwrite"]) == 0
+    assert _table(out).column("task.load").to_pylist() == [6.0, 8.0]
+
+
+def test_resume_after_sigkill_gives_the_uninterrupted_table(tmp_path):
+    args = [sys.executable, "-m", "pamarm.cli", "sweep", "--duration", "1.0", "--sample", "task.load=4:12",
+            "--sample", "brake.coil_time_constant=0.005:0.04", "--n", "48", "--seed", "11", "--chunk-size", "2",
+            "--workers", "2", "--quiet", "--json"]
+    out = tmp_path / "killed.parquet"
+    parts = W.parts_dir(out)
+    proc = subprocess.Popen([*args, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(list(parts.glob("chunk-*.parquet"))) < 4:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.02)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the orphaned workers of the killed sweep
+        except ProcessLookupError:
+            pass
+    done_before = len(list(parts.glob("chunk-*.parquet")))
+    assert proc.returncode == -signal.SIGKILL and not out.exists() and 4 <= done_before < 24
+    resumed = subprocess.run([*args, "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    report = json.loads(resumed.stdout)
+    assert report["resumed_cases"] >= 2 * done_before and report["computed_cases"] == 48 - report["resumed_cases"]
+    clean = tmp_path / "clean.parquet"
+    subprocess.run([*args[:-4], "--workers", "1", "--quiet", "--out", str(clean)], check=True, capture_output=True,
+                   timeout=300)
+    a, b = _table(out), _table(clean)
+    assert a.num_rows == 48 and same_table(a, b)
+    assert a.schema.metadata == b.schema.metadata
+    assert not parts.exists()
