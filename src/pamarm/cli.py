@@ -13,7 +13,7 @@ import sys
 from pamarm import __version__
 from pamarm.params import PamarmError
 
-COMMANDS = ("simulate", "sweep")
+COMMANDS = ("simulate", "bench", "sweep")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,182 @@
+"""``pamarm bench``: the engine's speed on this machine, with its solve_ivp baseline measured in the
+same run, the cold time of a whole ``pamarm simulate`` process and sweep throughput."""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from pamarm.commands.common import add_rig_options, rig_from_args
+
+#: The Monte Carlo of the sweep figure: four rig keys drawn by Latin hypercube (SI).
+SWEEP_SAMPLES = (
+    "task.load=4:12",
+    "brake.coil_time_constant=0.01:0.04",
+    "pneumatics.valve_time_constant=0.01:0.04",
+    "controller.dissipation_section=0.3:0.9",
+)
+
+TARGETS = {"single_run_ms": 2.5, "speedup_vs_solve_ivp": 100.0, "cold_simulate_s": 3.0}
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "bench", help="measure the engine's speed on this machine",
+        description="Warm time of one run in the compiled kernel (default: the paper case, 6 s simulated), the "
+                    "same run by scipy's solve_ivp (LSODA, rtol 1e-6, restarted at every controller tick, plain "
+                    "Python right-hand side) and their ratio, the cold time of a whole 'pamarm simulate' process, "
+                    "and the throughput and peak memory of a Monte Carlo sweep on all cores.")
+    add_rig_options(p)
+    p.add_argument("--repeat", type=int, default=30, metavar="N", help="warm kernel runs to time (default 30)")
+    p.add_argument("--ivp-repeat", type=int, default=1, metavar="N", help="solve_ivp runs to time (default 1)")
+    p.add_argument("--cold-repeat", type=int, default=3, metavar="N", help="cold simulate processes (default 3)")
+    p.add_argument("--sweep-cases", type=int, default=1000, metavar="N", help="cases of the sweep figure (default 1000)")
+    p.add_argument("--workers", type=int, metavar="N", help="sweep workers (default: all usable cores)")
+    p.add_argument("--json", action="store_true", help="print one JSON object of the figures on stdout")
+    p.set_defaults(func=run)
+
+
+def _say(msg: str) -> None:
+    sys.stderr.write(f"bench: {msg}\n")
+    sys.stderr.flush()
+
+
+def _check_counts(args) -> None:
+    from pamarm.params import ParameterError
+
+    for name in ("repeat", "ivp_repeat", "cold_repeat", "sweep_cases"):
+        v = getattr(args, name)
+        if v < 1:
+            raise ParameterError(f"--{name.replace('_', '-')} {v}: expected at least 1")
+    if args.workers is not None and args.workers < 1:
+        raise ParameterError(f"--workers {args.workers}: expected at least 1")
+
+
+def _rig_cli_args(args) -> list[str]:
+    """The rig options of this command, to pass on to the child processes."""
+    out = []
+    if args.rig:
+        out += ["--rig", str(Path(args.rig).resolve())]
+    for opt in ("controller", "theta_alpha", "target", "stiffness", "load", "duration"):
+        v = getattr(args, opt, None)
+        if v is not None:
+            out += [f"--{opt.replace('_', '-')}", str(v)]
+    for s in args.set:
+        out += ["--set", s]
+    return out
+
+
+def measure_warm(rig, repeat: int) -> dict:
+    """Best and median warm kernel time of one run, and the whole simulate() call."""
+    from pamarm.sim.engine import Setup, simulate
+
+    setup = Setup(rig)
+    status, rows, steps, out = setup.run_kernel()  # compile or load the cached kernel
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        setup.run_kernel(out)
+        times.append(time.perf_counter() - t0)
+    whole = []
+    for _ in range(max(3, repeat // 5)):
+        t0 = time.perf_counter()
+        simulate(rig, throw=False)
+        whole.append(time.perf_counter() - t0)
+    best = min(times)
+    return {"single_run_ms": best * 1e3, "single_run_median_ms": statistics.median(times) * 1e3,
+            "single_simulate_ms": min(whole) * 1e3, "steps": steps, "ns_per_step": best / max(steps, 1) * 1e9}
+
+
+def measure_solve_ivp(rig, repeat: int) -> float:
+    """Best wall time [ms] of the same run by solve_ivp (LSODA, rtol 1e-6)."""
+    from pamarm.sim.reference import simulate_reference
+
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        simulate_reference(rig, method="LSODA", rtol=1e-6, throw=False)
+        best = min(best, time.perf_counter() - t0)
+    return best * 1e3
+
+
+def measure_cold(rig_args: list[str], repeat: int, workdir: Path) -> float:
+    """Median wall time [s] of a whole ``pamarm simulate --out DIR`` process."""
+    times = []
+    for i in range(repeat):
+        out = workdir / f"cold{i}"
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "pamarm.cli", "simulate", *rig_args, "--out", str(out)],
+                              capture_output=True, text=True)
+        times.append(time.perf_counter() - t0)
+        if proc.returncode not in (0, 1) or not (out / "metrics.json").is_file():
+            raise RuntimeError(f"pamarm simulate failed: {proc.stderr.strip()}")
+    return statistics.median(times)
+
+
+def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir: Path) -> dict:
+    """Throughput and peak memory of a Monte Carlo sweep in its own process."""
+    cmd = [sys.executable, "-m", "pamarm.cli", "sweep", *rig_args, "--n", str(cases), "--seed", "0",
+           "--out", str(workdir / "sweep.parquet"), "--quiet", "--json"]
+    for s in SWEEP_SAMPLES:
+        cmd += ["--sample", s]
+    if workers:
+        cmd += ["--workers", str(workers)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"pamarm sweep failed: {proc.stderr.strip()}")
+    report = json.loads(proc.stdout)
+    return {"sweep_runs_per_s": report["runs_per_s"], "sweep_peak_mb": report["peak_mb"],
+            "sweep_cases": report["cases"], "sweep_ok": report["ok"], "sweep_workers": report["workers"],
+            "sweep_seconds": report["seconds"], "sweep_process_s": wall}
+
+
+def run(args) -> int:
+    from pamarm.sim.sweep import default_workers
+
+    _check_counts(args)
+    rig = rig_from_args(args)
+    rig_args = _rig_cli_args(args)
+    fig: dict = {"cores": default_workers(), "cpu_count": os.cpu_count(), "duration_s": rig.sim.duration,
+                 "dt_s": rig.sim.dt}
+    _say(f"warm kernel: {args.repeat} runs of {rig.sim.duration:g} s simulated")
+    fig.update(measure_warm(rig, args.repeat))
+    _say(f"solve_ivp baseline (LSODA, rtol 1e-6): {args.ivp_repeat} run(s)")
+    fig["solve_ivp_ms"] = measure_solve_ivp(rig, args.ivp_repeat)
+    fig["speedup_vs_solve_ivp"] = fig["solve_ivp_ms"] / fig["single_run_ms"]
+    fig["speedup_vs_solve_ivp_whole_call"] = fig["solve_ivp_ms"] / fig["single_simulate_ms"]
+    with tempfile.TemporaryDirectory(prefix="pamarm-bench-") as tmp:
+        _say(f"cold 'pamarm simulate --out': {args.cold_repeat} process(es)")
+        fig["cold_simulate_s"] = measure_cold(rig_args, args.cold_repeat, Path(tmp))
+        _say(f"sweep: {args.sweep_cases} Monte Carlo cases")
+        fig.update(measure_sweep(rig_args, args.sweep_cases, args.workers, Path(tmp)))
+    fig["targets"] = TARGETS
+    if args.json:
+        sys.stdout.write(json.dumps(fig) + "\n")
+        return 0
+    paper = abs(fig["duration_s"] - 6.0) < 1e-9
+    ok = lambda good: ("meets" if good else "misses") if paper else "targets are for 6 s:"  # noqa: E731
+    lines = [
+        f"pamarm bench: {fig['cores']} usable cores, {fig['duration_s']:g} s simulated at dt {fig['dt_s']:g} s "
+        f"({fig['steps']} steps)",
+        f"  warm run, compiled kernel     {fig['single_run_ms']:9.3f} ms  best of {args.repeat} (median "
+        f"{fig['single_run_median_ms']:.3f} ms, {fig['ns_per_step']:.1f} ns/step; {ok(fig['single_run_ms'] <= 2.5)} "
+        f"the 2.5 ms target)",
+        f"  warm run, whole simulate()    {fig['single_simulate_ms']:9.3f} ms  (set-up, kernel, metrics)",
+        f"  solve_ivp LSODA rtol 1e-6     {fig['solve_ivp_ms']:9.1f} ms  -> kernel {fig['speedup_vs_solve_ivp']:.0f}x "
+        f"faster ({ok(fig['speedup_vs_solve_ivp'] >= 100)} the 100x target; whole call "
+        f"{fig['speedup_vs_solve_ivp_whole_call']:.0f}x)",
+        f"  cold 'pamarm simulate --out'  {fig['cold_simulate_s']:9.3f} s   median of {args.cold_repeat} "
+        f"({ok(fig['cold_simulate_s'] <= 3.0)} the 3 s target)",
+        f"  sweep of {fig['sweep_cases']} cases           {fig['sweep_runs_per_s']:9.1f} runs/s on "
+        f"{fig['sweep_workers']} workers, peak memory {fig['sweep_peak_mb']:.0f} MB",
+    ]
+    sys.stdout.write("\n".join(lines) + "\n")
+    return 0
