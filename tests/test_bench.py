@@ -1,0 +1,46 @@
+"""pamarm bench: every figure is measured and consistent (short runs; speed itself is for benchmarks/)."""
+
+import json
+import os
+
+import pytest
+
+from pamarm.cli import main
+
+KEYS = ("single_run_ms", "solve_ivp_ms", "speedup_vs_solve_ivp", "cold_simulate_s", "sweep_runs_per_s",
+        "sweep_peak_mb", "cores")
+
+
+@pytest.fixture(scope="module")
+def figures(tmp_path_factory):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "pamarm.cli", "bench", "--json", "--duration", "0.2", "--repeat", "3",
+                           "--cold-repeat", "1", "--sweep-cases", "6", "--workers", "2"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout), proc.stderr
+
+
+def test_bench_json_has_every_figure_and_they_agree(figures):
+    fig, err = figures
+    for k in KEYS:
+        assert k in fig and fig[k] > 0, k
+    assert fig["cores"] == len(os.sched_getaffinity(0))
+    assert fig["steps"] == 1000 and fig["duration_s"] == 0.2  # 0.2 s at dt 0.2 ms
+    assert fig["speedup_vs_solve_ivp"] == pytest.approx(fig["solve_ivp_ms"] / fig["single_run_ms"], rel=1e-12)
+    assert fig["single_run_ms"] <= fig["single_run_median_ms"]
+    assert fig["single_run_ms"] < fig["single_simulate_ms"]  # the kernel is part of the whole call
+    assert fig["solve_ivp_ms"] > fig["single_run_ms"]
+    assert fig["sweep_cases"] == 6 and fig["sweep_ok"] == 6 and fig["sweep_workers"] == 2
+    assert fig["sweep_peak_mb"] > 20  # at least the interpreter with numpy and numba
+    assert fig["sweep_runs_per_s"] == pytest.approx(6 / fig["sweep_seconds"], rel=1e-6)
+    for stage in ("warm kernel", "solve_ivp", "cold", "sweep"):  # progress on stderr
+        assert stage in err
+
+
+def test_bench_rejects_bad_counts(capsys):
+    assert main(["bench", "--repeat", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--repeat 0" in err[0]
