@@ -146,7 +146,7 @@ class Setup:
             out = np.zeros((self.n_periods + 1, S.N_SIGNALS))
         cs = np.zeros(CS_SIZE)
         status, rows, steps = K.simulate_kernel(
-            self.plant, self.packed_table, self.map_voltage, self.map_yield, LAW_IDS[self.law], self.law_params,
+            K.plant_tuple(self.plant), self.packed_table, self.map_voltage, self.map_yield, LAW_IDS[self.law], self.law_params,
             cs, self.noise(), self.n_periods, self.steps_per_period, self.delay_periods, self.p_initial,
             self.p_target, out,
         )

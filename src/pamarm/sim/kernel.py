@@ -44,6 +44,16 @@ PLANT_SIZE = len(PLANT_FIELDS)
 STATUS_OK, STATUS_NONFINITE, STATUS_PRESSURE, STATUS_ANGLE = 0, 1, 2, 3
 
 
+def plant_tuple(pp) -> tuple:
+    """The plant vector as a tuple of floats, the form :func:`simulate_kernel` is fast with.
+
+    Every function here also accepts the array, but numba passes a tuple by value: the hot loop then
+    holds no array reference that needs counting at each inlined call, which halves the time a
+    step takes. The values, and so the results, are the same.
+    """
+    return tuple(float(v) for v in pp)
+
+
 @jit(inline="always")
 def muscle_pair(pp, table, theta, p_flexor, p_extensor):
     """Forces, volumes (with dead volume) and dV/dx of both sides at angle θ, absolute pressures."""
