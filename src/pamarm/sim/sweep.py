@@ -393,6 +393,7 @@ class SweepReport:
     executor: str
     chunks: int
     status_counts: dict
+    cpu_s: float = 0.0  # CPU time of this process and its local workers (not of Dask workers)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -498,6 +499,11 @@ def _status_counts(path: Path) -> dict:
     return counts
 
 
+def _cpu_seconds() -> float:
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def default_workers() -> int:
     try:
         return len(os.sched_getaffinity(0))
@@ -565,6 +571,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None, e
     out = Path(out)
     fp = spec.fingerprint()
     start = time.perf_counter()
+    cpu0 = _cpu_seconds()
     if out.is_file() and not overwrite:
         if read_fingerprint(out) == fp:  # finished before: nothing to do
             shutil.rmtree(parts_dir(out), ignore_errors=True)
@@ -602,5 +609,5 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None, e
         resumed_cases=resumed, computed_cases=computed, seconds=seconds,
         runs_per_s=computed / seconds if seconds > 0 else 0.0, peak_mb=peak / 2**20,
         workers=len(worker_peaks) if scheduler else workers, executor="dask" if scheduler else executor,
-        chunks=spec.n_chunks, status_counts=counts,
+        chunks=spec.n_chunks, status_counts=counts, cpu_s=_cpu_seconds() - cpu0,
     )
