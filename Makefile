@@ -20,5 +20,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+# speed on this machine (benchmarks/README.md): pamarm bench, then the 10,000-case Monte Carlo
+bench: $(STAMP)
+	$(VENV)/bin/pamarm bench
+	$(PY) benchmarks/monte_carlo.py --cases 1000 10000
+
 clean:
 	rm -rf $(VENV) results .pytest_cache
