@@ -525,14 +525,17 @@ def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[d
 
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
         pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    with pool:
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
         futures = [pool.submit(run_chunk, t) for t in tasks]
-        try:
-            for f in cf.as_completed(futures):
-                yield f.result()
-        finally:
-            for f in futures:
-                f.cancel()
+        for f in cf.as_completed(futures):
+            yield f.result()
+    except BrokenProcessPool:
+        raise SweepError("a worker process died (out of memory or killed?); the finished chunks are kept: "
+                         "run the same command again to resume") from None
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _dask_results(tasks: list[dict], scheduler: str, fingerprint: str) -> Iterable[dict]:
@@ -548,7 +551,12 @@ def _dask_results(tasks: list[dict], scheduler: str, fingerprint: str) -> Iterab
         futures = [client.submit(run_chunk, t, key=f"pamarm-sweep-{fingerprint[:12]}-{t['chunk']}", pure=False)
                    for t in tasks]
         for f in as_completed(futures):
-            yield f.result()
+            try:
+                res = f.result()
+            except Exception as exc:  # a lost worker (KilledWorker) or a broken environment on a worker
+                raise SweepError(f"--scheduler {scheduler}: a chunk failed on the cluster ({type(exc).__name__}: "
+                                 f"{exc}); the finished chunks are kept: run the same command again to resume") from None
+            yield res
     finally:
         client.close()
 
