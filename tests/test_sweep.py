@@ -70,12 +70,12 @@ def test_rows_equal_single_simulations_and_failures_are_recorded(tmp_path, capsy
     out = tmp_path / "s.parquet"
     code = main(["sweep", *SHORT, "--param", "task.load=6,9.6", "--param", "brake.coil_time_constant=0.01,-1",
                  "--param", "pneumatics.sonic_conductance=4e-9,1e-5",
-                 "--set", "sim.dt=0.001", "--out", str(out), "--workers", "1", "--json"])
+                 "--set", "sim.dt=0.001", "--theta-alpha", "20", "--controller", "energy", "--out", str(out), "--workers", "1", "--json"])
     assert code == 0
     report = json.loads(capsys.readouterr().out)
     t = _table(out).to_pylist()
     assert [r["case"] for r in t] == list(range(8)) and report["cases"] == 8
-    rig = load_rig(overrides=["sim.duration=0.3"])
+    rig = load_rig(overrides=["sim.duration=0.3", f"controller.dissipation_section={20.0 * np.pi / 180.0!r}"])
     for r in t:
         if r["brake.coil_time_constant"] < 0:
             assert r["status"] == "invalid" and "brake.coil_time_constant" in r["message"]
