@@ -172,3 +172,13 @@ def test_resume_after_sigkill_gives_the_uninterrupted_table(tmp_path):
     assert a.num_rows == 48 and same_table(a, b)
     assert a.schema.metadata == b.schema.metadata
     assert not parts.exists()
+
+
+def test_case_rig_equals_rig_replace_and_validates(rig):
+    changes = {"brake": {"coil_time_constant": 0.03}, "task": {"load": 7.5, "target": 0.9}}
+    assert W.case_rig(rig, changes) == rig.replace(**changes)
+    assert W.case_rig(rig, changes) != rig
+    with pytest.raises(ParameterError, match="brake.coil_time_constant"):
+        W.case_rig(rig, {"brake": {"coil_time_constant": -1.0}})
+    with pytest.raises(ParameterError, match="dissipation_section"):  # a cross-section check of the rig
+        W.case_rig(rig, {"task": {"target": 0.3}})

@@ -17,6 +17,7 @@ the worker count, the executor or on interruptions.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -57,8 +58,6 @@ def _field_meta(key: str) -> dict:
     section, name = key.split(".", 1)
     if section not in SECTIONS:
         raise ParameterError(f"{key}: unknown section {section!r}; known: {', '.join(SECTIONS)}")
-    import dataclasses
-
     fields_ = {f.name: f for f in dataclasses.fields(SECTIONS[section])}
     if name not in fields_:
         raise ParameterError(f"{key}: unknown key; known keys of [{section}]: {', '.join(fields_)}")
@@ -284,6 +283,13 @@ def _changes(keys: Sequence[str], values: Sequence) -> dict:
     return out
 
 
+def case_rig(rig: Rig, changes: dict) -> Rig:
+    """``rig.replace(**changes)``, validating only the changed sections and the rig's cross-checks
+    (the unchanged sections are already valid): a quarter of a case's time otherwise."""
+    sections = {name: dataclasses.replace(getattr(rig, name), **fields_) for name, fields_ in changes.items()}
+    return dataclasses.replace(rig, **sections)
+
+
 def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[str] = (), series_every: int = 10) -> dict:
     """One case: metrics, status and message (never raises for a bad case)."""
     from pamarm.sim.engine import Setup, Status, result_metrics
@@ -293,8 +299,8 @@ def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[s
     for name in series:
         row[f"series_{name}"] = None
     try:
-        case_rig = rig.replace(**_changes(keys, values))
-        setup = Setup(case_rig)
+        this_rig = case_rig(rig, _changes(keys, values))
+        setup = Setup(this_rig)
         shape = (setup.n_periods + 1, S.N_SIGNALS)
         buf = getattr(_local, "buffer", None)
         if buf is None or buf.shape != shape:
@@ -303,7 +309,7 @@ def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[s
         st = Status(status)
         row["steps"] = steps
         if st is Status.OK:
-            row.update(result_metrics(case_rig, data[:rows]))
+            row.update(result_metrics(this_rig, data[:rows]))
         else:
             t = data[rows - 1, S.SIG_TIME] if rows else 0.0
             row.update(status=st.name.lower(), message=f"simulation stopped at t = {t:.4f} s: {st.message}")
