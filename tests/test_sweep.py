@@ -141,7 +141,7 @@ def test_rerun_is_a_no_op_and_other_arguments_are_refused(tmp_path, capsys):
 
 def test_resume_after_sigkill_gives_the_uninterrupted_table(tmp_path):
     args = [sys.executable, "-m", "pamarm.cli", "sweep", "--duration", "1.0", "--sample", "task.load=4:12",
-            "--sample", "brake.coil_time_constant=0.005:0.04", "--n", "48", "--seed", "11", "--chunk-size", "2",
+            "--sample", "brake.coil_time_constant=0.005:0.04", "--n", "96", "--seed", "11", "--chunk-size", "2",
             "--workers", "2", "--quiet", "--json"]
     out = tmp_path / "killed.parquet"
     parts = W.parts_dir(out)
@@ -151,7 +151,7 @@ def test_resume_after_sigkill_gives_the_uninterrupted_table(tmp_path):
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and len(list(parts.glob("chunk-*.parquet"))) < 4:
             assert proc.poll() is None, proc.communicate()
-            time.sleep(0.02)
+            time.sleep(0.005)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
     finally:
@@ -160,16 +160,16 @@ def test_resume_after_sigkill_gives_the_uninterrupted_table(tmp_path):
         except ProcessLookupError:
             pass
     done_before = len(list(parts.glob("chunk-*.parquet")))
-    assert proc.returncode == -signal.SIGKILL and not out.exists() and 4 <= done_before < 24
+    assert proc.returncode == -signal.SIGKILL and not out.exists() and 4 <= done_before < 48
     resumed = subprocess.run([*args, "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     report = json.loads(resumed.stdout)
-    assert report["resumed_cases"] >= 2 * done_before and report["computed_cases"] == 48 - report["resumed_cases"]
+    assert report["resumed_cases"] >= 2 * done_before and report["computed_cases"] == 96 - report["resumed_cases"]
     clean = tmp_path / "clean.parquet"
     subprocess.run([*args[:-4], "--workers", "1", "--quiet", "--out", str(clean)], check=True, capture_output=True,
                    timeout=300)
     a, b = _table(out), _table(clean)
-    assert a.num_rows == 48 and same_table(a, b)
+    assert a.num_rows == 96 and same_table(a, b)
     assert a.schema.metadata == b.schema.metadata
     assert not parts.exists()
 
@@ -182,3 +182,26 @@ def test_case_rig_equals_rig_replace_and_validates(rig):
         W.case_rig(rig, {"brake": {"coil_time_constant": -1.0}})
     with pytest.raises(ParameterError, match="dissipation_section"):  # a cross-section check of the rig
         W.case_rig(rig, {"task": {"target": 0.3}})
+
+
+def test_ctrl_c_stops_cleanly_and_keeps_the_finished_chunks(tmp_path):
+    out = tmp_path / "i.parquet"
+    parts = W.parts_dir(out)
+    proc = subprocess.Popen([sys.executable, "-m", "pamarm.cli", "sweep", "--duration", "1.0", "--sample",
+                             "task.load=4:12", "--n", "2000", "--chunk-size", "2", "--workers", "2", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(list(parts.glob("chunk-*.parquet"))) < 2:
+            assert proc.poll() is None
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130
+    assert err.strip().splitlines()[-1].endswith("run the same command again to resume")
+    assert "Traceback" not in err and not out.exists()
+    assert len(list(parts.glob("chunk-*.parquet"))) >= 2

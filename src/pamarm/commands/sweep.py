@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 from pamarm.commands.common import add_rig_options, rig_from_args
 
@@ -80,6 +81,11 @@ def run(args) -> int:
     try:
         report = W.run_sweep(spec, args.out, workers=args.workers, executor=args.executor, scheduler=args.scheduler,
                              overwrite=args.overwrite, progress=progress)
+    except KeyboardInterrupt:
+        progress.close()
+        sys.stderr.write(f"pamarm: interrupted; the finished cases are kept in {W.parts_dir(Path(args.out))}: "
+                         f"run the same command again to resume\n")
+        return 130
     finally:
         progress.close()
     if args.json:

@@ -517,6 +517,13 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+def _worker_init() -> None:
+    """Ctrl-C is for the sweep process, which stops the pool and keeps the finished chunks."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[dict]:
     if workers <= 1 or len(tasks) <= 1:
         for t in tasks:
@@ -530,7 +537,7 @@ def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[d
         import multiprocessing as mp
 
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
     from concurrent.futures.process import BrokenProcessPool
 
     try:
