@@ -451,13 +451,16 @@ def _prepare(spec: SweepSpec, out: Path, overwrite: bool) -> tuple[Path, set[int
         if old is not None and old != fp:
             raise SweepError(f"--out {out}: {parts} holds an unfinished sweep with other arguments; run that "
                              f"sweep again to finish it, or pass --overwrite to discard it")
+        if old is None:  # unreadable: the part files carry the fingerprint too, rewrite the manifest
+            manifest.unlink(missing_ok=True)
     if overwrite and parts.is_dir():
         shutil.rmtree(parts)
-    parts.mkdir(exist_ok=True)
-    if not os.access(parts, os.W_OK):
-        raise SweepError(f"--out {out}: {parts} is not writable")
-    if not manifest.exists():
-        atomic_write_text(manifest, json.dumps(dict(spec.describe(), fingerprint=fp), indent=2) + "\n")
+    try:
+        parts.mkdir(exist_ok=True)
+        if not manifest.exists():
+            atomic_write_text(manifest, json.dumps(dict(spec.describe(), fingerprint=fp), indent=2) + "\n")
+    except OSError as exc:
+        raise SweepError(f"--out {out}: cannot write {parts} ({exc.strerror or exc})") from None
     done = set()
     for p in parts.glob("chunk-*.parquet"):
         try:
