@@ -10,6 +10,11 @@ the valve dead time is a ring buffer of control samples. The work of every torqu
 with ω⁺, so the brake's power −τ·ω⁺ ≤ 0 holds exactly.
 
 The kernel is compiled with numba (cached on disk) and is plain Python with ``PAMARM_NOJIT=1``.
+
+Speed (benchmarks/README.md): every helper the loop calls that takes an array is compiled with
+``@jit(inline="always")``, so numba inlines it instead of calling it and counting references to
+its array arguments at every call; the plant vector comes in as a tuple (:func:`plant_tuple`),
+passed by value. A new array-taking helper in the step should be inlined the same way.
 """
 
 import math
