@@ -242,10 +242,10 @@ def build_spec(rig: Rig, grid: Sequence[GridAxis] = (), samples: Sequence[Sample
     dup = {k for k in keys if keys.count(k) > 1}
     if dup:
         raise ParameterError(f"{', '.join(sorted(dup))}: varied more than once")
-    if samples and not n:
-        raise ParameterError("--sample needs --n, the number of sampled cases")
     if n is not None and n < 1:
         raise ParameterError(f"--n {n}: expected at least 1 case")
+    if samples and not n:
+        raise ParameterError("--sample needs --n, the number of sampled cases")
     if n and not samples:
         raise ParameterError("--n is given but there is no --sample KEY=LO:HI to draw")
     size = math.prod(len(a.values) for a in grid) * (n if samples else 1)
