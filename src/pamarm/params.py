@@ -201,6 +201,13 @@ class BrakeParams(_Section):
     torque_map: str = _choice(("linear", "table"), "command-voltage to torque map")
     map_voltage: tuple = _table("V", 0.0, 24.0, "measured map: voltages, increasing (torque_map = table)")
     map_torque: tuple = _table("N m", 0.0, 100.0, "measured map: total torques at map_voltage, non-decreasing")
+    driver: str = _choice(("voltage", "current"), "brake drive: plain voltage drive with the coil lag tau_c, or a PI current-controlled driver")
+    coil_resistance: float = _p("ohm", 0.01, 1000.0, "coil resistance R (driver = current)", open_lo=True)
+    coil_inductance: float = _p("H", 1e-6, 100.0, "coil inductance L (driver = current)")
+    rated_current: float = _p("A", 1e-3, 100.0, "coil current giving T_max (driver = current)")
+    supply_voltage: float = _p("V", 0.1, 1000.0, "driver supply: the coil voltage is limited to +-supply_voltage (over-excitation limit)")
+    current_gain_p: float = _p("V/A", 0.0, 1e5, "proportional gain of the PI current loop")
+    current_gain_i: float = _p("V/(A s)", 0.0, 1e8, "integral gain of the PI current loop")
 
     def _check(self):
         if self.off_torque >= self.max_torque:
@@ -246,7 +253,8 @@ class ControllerParams(_Section):
 
     SECTION = "controller"
     sample_period: float = _p("s", 1e-5, 0.1, "control sample period (sample-and-hold)", open_lo=True)
-    law: str = _choice(("none", "energy"), "brake law")
+    law: str = _choice(("none", "energy", "constant", "onoff", "skyhook", "bangbang", "clipped", "gaussian", "remaining"),
+                       "brake law (model_spec §8, §10)")
     dissipation_section: float = _p("rad", 0.0, math.pi, "dissipation section theta_alpha", open_lo=True)
     denominator: str = _choice(("section", "remaining"), "denominator D of eq (13): theta_alpha, or the remaining angle")
     remaining_floor: float = _p("rad", 1e-6, 1.0, "floor delta of the remaining-angle denominator")
@@ -255,6 +263,15 @@ class ControllerParams(_Section):
     paper_load_mass: float = _p("kg", 0.0, 100.0, "mass m of the paper's F_L = m g l sin(theta)/r (load_model = paper)")
     inertia: float = _p("kg m^2", 0.0, 100.0, "inertia used in W_k of eq (1); 0: the plant's inertia")
     stiffness_floor: float = _p("N/m", 1e-6, 1e6, "lower bound of K_i = Ka_i P_i in W_e (zero-pressure guard)")
+    constant_torque: float = _p("N m", 0.0, 100.0, "torque T_c of the constant law (clipped to T_max)")
+    constant_window: str = _choice(("always", "section"), "constant law: on from the start, or once theta >= theta_d - theta_alpha")
+    skyhook_damping: float = _p("N m s/rad", 0.0, 1000.0, "skyhook gain c_sky: tau = min(T_max, c_sky |omega|)")
+    bangbang_torque: float = _p("N m", 0.0, 100.0, "torque T_bb of the bang-bang law while moving away from the target")
+    lqr_angle_weight: float = _p("N^2 m^2/rad^2", 1e-6, 1e9, "clipped-optimal: LQR weight q_theta on the angle error", open_lo=True)
+    lqr_speed_weight: float = _p("N^2 m^2 s^2/rad^2", 0.0, 1e9, "clipped-optimal: LQR weight q_omega on the speed")
+    clipped_mode: str = _choice(("continuous", "switching"), "clipped-optimal: tau = |u_d| when dissipative, or Dyke's on/off with the estimated torque")
+    gaussian_width: float = _p("rad", 1e-4, 2.0, "position-shaped law: width sigma of the Gaussian in e = theta - theta_d")
+    gaussian_torque: float = _p("N m", 0.0, 100.0, "position-shaped law: peak torque T_g at the target")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -12,6 +12,7 @@ import pamarm
 from pamarm import metrics as M
 from pamarm.control.laws import CS_SIZE, LAW_IDS, law_parameters
 from pamarm.control.pressure import PressureController
+from pamarm.models.driver import DS_SIZE, driver_vector
 from pamarm.models.muscle import MuscleGeometry, MuscleTable, build_muscle_table
 from pamarm.models.sensors import NOISE_COLUMNS
 from pamarm.params import MuscleParams, PamarmError, Rig
@@ -125,6 +126,7 @@ class Setup:
         self.map_voltage = np.asarray(mv, dtype=float)
         self.map_yield = np.asarray(my, dtype=float)
         self.plant = plant_vector(rig, self.table)
+        self.driver = driver_vector(rig.brake, rig.sim.dt)
         self.packed_table = self.table.packed()
         period = rig.controller.sample_period
         self.steps_per_period = int(round(period / rig.sim.dt))
@@ -148,7 +150,7 @@ class Setup:
         status, rows, steps = K.simulate_kernel(
             self.plant, self.packed_table, self.map_voltage, self.map_yield, LAW_IDS[self.law], self.law_params,
             cs, self.noise(), self.n_periods, self.steps_per_period, self.delay_periods, self.p_initial,
-            self.p_target, out,
+            self.p_target, out, self.driver, np.zeros(DS_SIZE),
         )
         return int(status), int(rows), int(steps), out
 

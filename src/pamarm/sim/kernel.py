@@ -20,6 +20,7 @@ from pamarm._jit import jit
 from pamarm.control.laws import OUT_ACTIVE, OUT_ELASTIC, OUT_KINETIC, OUT_SIZE, OUT_TORQUE, OUT_VOLTAGE, brake_law_step
 from pamarm.models.arm import contractions, gravity_torque, potential_energy
 from pamarm.models.brake import coulomb_projection, interp_map
+from pamarm.models.driver import driver_step
 from pamarm.models.muscle import muscle_state
 from pamarm.models.pneumatics import chamber_pressure_rate, first_order_update, iso6358_mass_flow
 from pamarm.models.sensors import FRAME_SIZE, measure
@@ -58,11 +59,13 @@ def muscle_pair(pp, table, theta, p_flexor, p_extensor):
 
 @jit
 def plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in1, valve_in2, yield_cmd,
-               decay_valve, decay_coil):
+               decay_valve, decay_coil, dp, ds):
     """Advance the plant by one step with held inputs. Returns the new state and the torques used.
 
     valve_in*: absolute pressures at the valve inputs (delayed, clipped commands); yield_cmd: the
-    yield torque the coil is driven towards [N m].
+    yield torque the coil is driven towards [N m]; dp, ds: the brake driver's parameters and its
+    state, advanced in place (:mod:`pamarm.models.driver`; the voltage drive's lag is in dp, so
+    ``decay_coil`` is unused).
     """
     dt = pp[PP_DT]
     inertia = pp[PP_INERTIA]
@@ -93,14 +96,14 @@ def plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in
     p2_new = p2 + dt * chamber_pressure_rate(p2, v2, a2, -xdot, mdot2, pp[PP_N], pp[PP_R], pp[PP_T])
     pv1_new = first_order_update(pv1, valve_in1, decay_valve)
     pv2_new = first_order_update(pv2, valve_in2, decay_valve)
-    yield_new = first_order_update(yield_torque, yield_cmd, decay_coil)
+    yield_new = driver_step(dp, ds, yield_torque, yield_cmd)
     return (theta_new, omega_new, p1_new, p2_new, pv1_new, pv2_new, yield_new,
             f1, f2, tau_muscle, tau_brake, tau_damping, tau_gravity, tau_stop)
 
 
 @jit
 def simulate_kernel(pp, table, map_voltage, map_yield, law, cp, cs, noise, n_periods, steps_per_period,
-                    delay_periods, p_initial, p_target, out):
+                    delay_periods, p_initial, p_target, out, dp, ds):
     """Run ``n_periods`` control periods; write one row per control sample (n_periods + 1 rows) into
     ``out`` (see :mod:`pamarm.sim.signals`). Returns (status, rows written, steps taken)."""
     dt = pp[PP_DT]
@@ -159,7 +162,7 @@ def simulate_kernel(pp, table, map_voltage, map_yield, law, cp, cs, noise, n_per
         for j in range(n_sub):
             (theta_n, omega_n, p1_n, p2_n, pv1_n, pv2_n, yield_n, f1, f2, tau_m, tau_b, tau_d, tau_g,
              tau_s) = plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in1, valve_in2,
-                                 yield_cmd, decay_valve, decay_coil)
+                                 yield_cmd, decay_valve, decay_coil, dp, ds)
             if j == 0:
                 kinetic = 0.5 * inertia * omega * omega
                 potential = potential_energy(theta, gm)
