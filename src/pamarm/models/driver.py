@@ -73,10 +73,14 @@ def driver_vector(brake: BrakeParams, dt: float) -> np.ndarray:
 
 
 def nominal_time_constant(brake: BrakeParams) -> float:
-    """Small-signal time constant of the drive [s]: τ_c (voltage) or L/(R + K_p) (current loop)."""
+    """Small-signal time constant of the drive [s]: τ_c for the voltage drive; for the current
+    driver the 63 % time of a small (5 %) command step, simulated finely (with K_i = K_p R/L the PI
+    zero cancels the coil pole and this is L/K_p)."""
     if brake.driver == "voltage":
         return brake.coil_time_constant
-    return brake.coil_inductance / (brake.coil_resistance + brake.current_gain_p)
+    dt = min(1e-5, brake.coil_inductance / (brake.coil_resistance + brake.current_gain_p) / 20.0)
+    tau = response_times(brake, dt, duration=0.2, level=0.05)["rise_63_s"]
+    return tau if math.isfinite(tau) and tau > 0 else brake.coil_inductance / brake.coil_resistance
 
 
 @jit
