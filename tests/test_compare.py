@@ -1,0 +1,113 @@
+"""pamarm compare: scenario sets, brake-off normalisation, aggregation, Pareto front, CLI."""
+
+import json
+import math
+
+import pytest
+
+from pamarm import compare as C
+from pamarm.cli import main
+from pamarm.params import ParameterError
+from pamarm.sim.engine import simulate
+
+DEG = math.pi / 180
+
+SCENARIOS = """
+[[scenario]]
+name = "paper"
+load_n = 9.6
+target_deg = 60
+stiffness_nm_per_deg = 0.1
+
+[[scenario]]
+name = "light"
+load_n = 0.0
+target_deg = 60
+stiffness_nm_per_deg = 0.2
+"""
+
+
+@pytest.fixture(scope="module")
+def small(rig):
+    scenarios = [C.Scenario("paper", 9.6, 60 * DEG, 0.1 / DEG), C.Scenario("light", 0.0, 60 * DEG, 0.2 / DEG),
+                 C.Scenario("slack", 15.0, 90 * DEG, 0.05 / DEG)]
+    return C.compare(rig, scenarios, ["skyhook"], sweep=False)
+
+
+def test_default_scenario_set_is_the_paper_case_plus_the_documented_grid(rig):
+    s = C.default_scenarios(rig)
+    assert len(s) == 1 + len(C.GRID_LOADS_N) * len(C.GRID_TARGETS_DEG) * len(C.GRID_STIFFNESS_NM_PER_DEG)
+    assert s[0].name == "paper" and s[0].load == rig.task.load and s[0].target == rig.task.target
+    loads = {x.load for x in s[1:]}
+    assert min(loads) == 0.0 and max(loads) == 15.0
+    assert {round(x.target / DEG) for x in s[1:]} == {30, 60, 90}
+    assert {round(x.stiffness * DEG, 3) for x in s[1:]} == {0.05, 0.1, 0.2}
+
+
+def test_runs_are_normalised_by_the_brake_off_run_of_the_same_scenario(rig, small):
+    assert "slack" in small.skipped  # the pressure controller cannot realise it
+    off = simulate(rig, law="none").metrics
+    paper = simulate(rig).metrics
+    rows = {(r["scenario"], r["law"]): r for r in small.runs}
+    assert rows[("paper", "none")]["jv_ratio"] == pytest.approx(1.0)
+    assert rows[("paper", "none")]["je_ratio"] == pytest.approx(1.0)
+    e = rows[("paper", "energy")]
+    assert e["speed_integral_rad"] == pytest.approx(paper["speed_integral_rad"], rel=1e-12)
+    assert e["jv_ratio"] == pytest.approx(paper["speed_integral_rad"] / off["speed_integral_rad"], rel=1e-12)
+    assert e["je_ratio"] == pytest.approx(paper["difference_area_rad_s"] / off["difference_area_rad_s"], rel=1e-12)
+    assert e["settling_ratio"] == pytest.approx(paper["settling_time_s"] / off["settling_time_s"], rel=1e-12)
+    summary = {s["law"]: s for s in small.summary}
+    light = rows[("light", "skyhook")]
+    assert summary["skyhook"]["jv_ratio"] == pytest.approx((rows[("paper", "skyhook")]["jv_ratio"] + light["jv_ratio"]) / 2)
+    assert small.reference["law"] == "energy"
+    assert summary["energy"]["beats_paper_both"] == 0  # a law never strictly beats itself
+
+
+def test_pareto_front_marks_only_non_dominated_points():
+    pts = [(1.0, 1.0), (0.8, 1.2), (0.9, 0.9), (1.1, 0.95), (0.7, 2.0)]
+    summary = [{"jv_ratio": a, "je_ratio": b, "failed": 0} for a, b in pts]
+    C._pareto(summary)
+    assert [s["pareto"] for s in summary] == [False, True, True, False, True]
+
+
+def test_scenario_file_errors_name_the_problem(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(SCENARIOS)
+    assert [s.name for s in C.load_scenarios(p)] == ["paper", "light"]
+    p.write_text(SCENARIOS.replace("load_n = 0.0", "load_n = 0.0\nmass = 1"))
+    with pytest.raises(ParameterError, match="unknown key 'mass'"):
+        C.load_scenarios(p)
+    p.write_text(SCENARIOS.replace('target_deg = 60\nstiffness_nm_per_deg = 0.2', 'target_deg = "x"\nstiffness_nm_per_deg = 0.2'))
+    with pytest.raises(ParameterError, match="target_deg = 'x' must be a finite number"):
+        C.load_scenarios(p)
+    with pytest.raises(ParameterError, match="no such file"):
+        C.load_scenarios(tmp_path / "missing.toml")
+
+
+def test_cli_compare_writes_tables_and_figures(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text(SCENARIOS)
+    out = tmp_path / "cmp"
+    code = main(["compare", "--scenarios", str(p), "--laws", "skyhook,bangbang", "--no-sweep", "--out", str(out)])
+    assert code == 0
+    for name in ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png", "responses.png"):
+        assert (out / name).stat().st_size > 0, name
+    doc = json.loads((out / "comparison.json").read_text())
+    assert {s["law"] for s in doc["summary"]} == {"none", "energy", "skyhook", "bangbang"}
+    lines = (out / "runs.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2 * 4
+    assert "| energy |" in (out / "comparison.md").read_text()
+    printed = capsys.readouterr()
+    assert "Pareto" in printed.out and "runs (100 %)" in printed.err
+
+
+def test_cli_compare_user_errors_are_one_line(tmp_path, capsys):
+    assert main(["compare", "--laws", "magic"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown brake law 'magic'" in err[0]
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[scenario]]\nname = 'x'\n")
+    assert main(["compare", "--scenarios", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing key 'load_n'" in err[0]
+    assert not (tmp_path / "o" / "runs.csv").exists()
