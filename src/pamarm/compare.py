@@ -69,7 +69,7 @@ class FreeParameter:
 
 
 _SECTION = FreeParameter("dissipation_section", "theta_alpha", "deg", 1 / DEG, 2 * DEG, 60 * DEG,
-                         tuple(d * DEG for d in (5, 10, 15, 20, 25, 30, 40, 50)))
+                         tuple(d * DEG for d in (2, 5, 10, 15, 20, 25, 30, 40, 50)))
 
 #: Free parameters per law; the first is the one swept by ``compare`` and tuned by default.
 FREE_PARAMETERS: dict[str, tuple[FreeParameter, ...]] = {
@@ -79,14 +79,14 @@ FREE_PARAMETERS: dict[str, tuple[FreeParameter, ...]] = {
     "onoff": (_SECTION,),
     "constant": (FreeParameter("constant_torque", "T_c", "N m", 1.0, 0.05, 5.6, (0.25, 0.5, 1.0, 2.0, 3.0, 4.0)),),
     "skyhook": (FreeParameter("skyhook_damping", "c_sky", "N m s/rad", 1.0, 0.05, 20.0,
-                              (0.2, 0.4, 0.88, 1.5, 3.0, 6.0), log=True),),
-    "bangbang": (FreeParameter("bangbang_torque", "T_bb", "N m", 1.0, 0.1, 5.6, (0.5, 1.0, 2.0, 3.0, 4.0, 5.6)),),
-    "clipped": (FreeParameter("lqr_angle_weight", "q_theta", "N^2 m^2/rad^2", 1.0, 0.1, 1e5,
-                              (1.0, 10.0, 100.0, 1e3, 1e4), log=True),
+                              (0.1, 0.2, 0.4, 0.88, 1.5, 3.0, 6.0), log=True),),
+    "bangbang": (FreeParameter("bangbang_torque", "T_bb", "N m", 1.0, 0.1, 5.6, (0.5, 1.0, 2.0, 3.0, 4.0, 5.0, 5.6)),),
+    "clipped": (FreeParameter("lqr_angle_weight", "q_theta", "N^2 m^2/rad^2", 1.0, 0.1, 1e7,
+                              (1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6), log=True),
                 FreeParameter("lqr_speed_weight", "q_omega", "N^2 m^2 s^2/rad^2", 1.0, 0.0, 100.0,
                               (0.0, 1.0, 3.0, 10.0, 30.0))),
     "gaussian": (FreeParameter("gaussian_width", "sigma", "deg", 1 / DEG, 0.5 * DEG, 30 * DEG,
-                               tuple(d * DEG for d in (1, 2, 5, 10, 20)), log=True),
+                               tuple(d * DEG for d in (0.5, 1, 2, 5, 10, 20)), log=True),
                  FreeParameter("gaussian_torque", "T_g", "N m", 1.0, 0.1, 5.6, (0.5, 1.0, 2.0, 4.0, 5.6))),
 }
 
@@ -399,15 +399,33 @@ def findings(c: Comparison) -> list[str]:
     out = []
     for key, what in (("jv_ratio", "J_v"), ("je_ratio", "J_e"), ("settling_ratio", "settling time")):
         w = min(best, key=lambda s: s[key])
-        out.append(f"Lowest mean {what} ratio: {w['law']} ({w['setting_label']}) at {w[key]:.3f}, with peak brake "
+        out.append(f"Lowest mean {what} ratio among the laws' best settings: {w['law']} ({w['setting_label']}) at {w[key]:.3f}, with peak brake "
                    f"torque {w['peak_brake_torque_nm']:.2f} N m and brake energy {w['brake_energy_j']:.2f} J on average.")
     ref = c.reference
     on_front = "is" if ref["pareto"] else "is not"
     out.append(f"The paper's law ({ref['setting_label']}) {on_front} on the Pareto front of mean J_v against mean J_e "
                f"(J_v ratio {ref['jv_ratio']:.3f}, J_e ratio {ref['je_ratio']:.3f}).")
-    front = [s for s in c.summary if s["pareto"]]
-    out.append("Pareto front: " + "; ".join(f"{s['law']} ({s['setting_label']})" for s in
-                                             sorted(front, key=lambda s: s["jv_ratio"])) + ".")
+    useful = [s for s in c.summary if s["pareto"] and s["jv_ratio"] < 1.0 and s["je_ratio"] < 1.0]
+    stalls = [s for s in c.summary if s["pareto"] and s["je_ratio"] >= 1.0]
+    out.append("Pareto front where both mean ratios are below 1 (better than brake off on both): "
+               + ("; ".join(f"{s['law']} ({s['setting_label']}: {s['jv_ratio']:.3f}, {s['je_ratio']:.3f})"
+                            for s in sorted(useful, key=lambda s: s["jv_ratio"])) or "none")
+               + f". The other {len(stalls)} front points buy a low J_v with a J_e above brake off "
+               "(the brake holds the arm short of the target).")
+    for sc in c.scenarios[:1]:
+        pts = [r for r in c.runs if r["scenario"] == sc.name and r["status"] == "ok" and r["law"] != "none"]
+        ref_row = next((r for r in pts if _key(r) == _key(ref)), None)
+        if ref_row is not None:
+            dominated_by = [r for r in pts if r["speed_integral_rad"] <= ref_row["speed_integral_rad"]
+                            and r["difference_area_rad_s"] <= ref_row["difference_area_rad_s"]
+                            and (r["speed_integral_rad"] < ref_row["speed_integral_rad"]
+                                 or r["difference_area_rad_s"] < ref_row["difference_area_rad_s"])]
+            if dominated_by:
+                out.append(f"In scenario {sc.name} alone the paper's law is dominated by: "
+                           + "; ".join(f"{r['law']} ({r['setting_label']})" for r in dominated_by) + ".")
+            else:
+                out.append(f"In scenario {sc.name} alone the paper's law is on the Pareto front of J_v against J_e "
+                           f"(J_v {ref_row['speed_integral_rad']:.3f} rad, J_e {ref_row['difference_area_rad_s']:.3f} rad s).")
     everywhere = [s for s in c.summary if s["law"] != PAPER_LAW and s["compared"] and s["beats_paper_both"] == s["compared"]]
     if everywhere:
         out.append("Beating the paper's law on both J_v and J_e in every scenario: "
@@ -422,6 +440,11 @@ def findings(c: Comparison) -> list[str]:
                    + "; ".join(f"{s['law']} ({s['setting_label']})" for s in means) + ".")
     else:
         out.append("No law beats it on both mean ratios over the set.")
+    unsettled = [r["scenario"] for r in c.runs if _key(r) == _key(ref) and r["status"] == "ok" and not r["settled"]]
+    if unsettled:
+        worst = max((r for r in c.runs if _key(r) == _key(ref) and r["status"] == "ok"), key=lambda r: r["je_ratio"])
+        out.append(f"The paper's law does not settle within the horizon in {', '.join(unsettled)}; its worst J_e ratio "
+                   f"is {worst['je_ratio']:.2f} in {worst['scenario']} (final error {worst['final_error_deg']:.1f} deg).")
     if c.skipped:
         out.append(f"Skipped (not realisable by the pressure controller): {', '.join(c.skipped)}.")
     return out
@@ -513,6 +536,7 @@ def pareto_figure(c: Comparison):
             label=f"paper: {ref['setting_label']}")
     ax.axvline(1.0, color="0.6", lw=0.6)
     ax.axhline(1.0, color="0.6", lw=0.6)
+    ax.set_yscale("log")
     ax.set_xlabel("mean J_v / J_v(brake off)  [speed integral]")
     ax.set_ylabel("mean J_e / J_e(brake off)  [difference area]")
     ax.set_title(f"Brake laws over {len(c.scenarios)} scenarios (each curve: the law's parameter sweep)", fontsize=9)
