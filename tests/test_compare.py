@@ -90,10 +90,11 @@ def test_cli_compare_writes_tables_and_figures(tmp_path, capsys):
     out = tmp_path / "cmp"
     code = main(["compare", "--scenarios", str(p), "--laws", "skyhook,bangbang", "--no-sweep", "--out", str(out)])
     assert code == 0
-    for name in ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png", "responses.png"):
+    for name in ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png", "responses.png", "driver.png"):
         assert (out / name).stat().st_size > 0, name
     doc = json.loads((out / "comparison.json").read_text())
     assert {s["law"] for s in doc["summary"]} == {"none", "energy", "skyhook", "bangbang"}
+    assert doc["driver"]["voltage"]["rise_63_s"] > doc["driver"]["current"]["rise_63_s"]
     lines = (out / "runs.csv").read_text().splitlines()
     assert len(lines) == 1 + 2 * 4
     assert "| energy |" in (out / "comparison.md").read_text()

@@ -22,11 +22,22 @@ def test_voltage_drive_is_the_first_order_coil_lag(rig):
     assert y[k] == pytest.approx(span * (1 - math.exp(-time[k] / b.coil_time_constant)), rel=1e-9)
 
 
-def test_current_driver_small_signal_time_constant_is_L_over_Kp(rig):
+def test_current_driver_small_signal_time_constant_is_L_over_R_plus_Kp(rig):
     b = rig.replace(brake={"driver": "current"}).brake
-    assert b.current_gain_i == pytest.approx(b.current_gain_p * b.coil_resistance / b.coil_inductance)
-    # the PI zero cancels the coil pole: closed loop Kp/(L s + Kp)
-    assert nominal_time_constant(b) == pytest.approx(b.coil_inductance / b.current_gain_p, rel=0.02)
+    # feed-forward R i* plus proportional feedback: L di/dt = (R + Kp)(i* - i) (+ a slow integral trim)
+    assert nominal_time_constant(b) == pytest.approx(b.coil_inductance / (b.coil_resistance + b.current_gain_p), rel=0.05)
+    pure_p = rig.replace(brake={"driver": "current", "current_gain_i": 0.0}).brake
+    assert nominal_time_constant(pure_p) == pytest.approx(b.coil_inductance / (b.coil_resistance + b.current_gain_p),
+                                                          rel=0.01)
+
+
+def test_current_driver_settles_without_a_slow_tail(rig):
+    b = rig.replace(brake={"driver": "current"}).brake
+    t, y, _ = step_response(b, rig.sim.dt, duration=0.2)
+    span = b.max_torque - b.off_torque
+    within = np.abs(y[: len(y) // 2] - span) <= 0.02 * span
+    first = int(np.argmax(within))
+    assert within[first:].all() and t[first] < 0.01  # inside 2 % within 10 ms and stays there
 
 
 def test_saturated_current_driver_follows_the_supply_limited_rl_rise(rig):

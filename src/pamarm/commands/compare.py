@@ -20,7 +20,7 @@ def add_parser(sub) -> None:
     p.add_argument("--laws", metavar="LIST", help="comma-separated brake laws (default: all; the paper's is always run)")
     p.add_argument("--no-sweep", action="store_true", help="run each law at the rig's setting only")
     p.add_argument("--out", metavar="DIR",
-                   help="write runs.csv, summary.csv, comparison.md, comparison.json, pareto.png, responses.png "
+                   help="write runs.csv, summary.csv, comparison.md, comparison.json, pareto.png, responses.png, driver.png "
                         "(and runs.parquet when pyarrow is installed)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     p.add_argument("--no-plot", action="store_true", help="with --out, skip the figures")
@@ -75,6 +75,7 @@ def run(args) -> int:
         "best": {law: s for law, s in result.best.items()},
         "summary": result.summary,
         "findings": notes,
+        "driver": C.driver_summary(rig),
     }
     document = json_safe(document)
     if args.out:
@@ -94,6 +95,7 @@ def run(args) -> int:
 
             save_figure(C.pareto_figure(result), out / "pareto.png")
             save_figure(C.response_panels(rig, result), out / "responses.png")
+            save_figure(C.driver_figure(rig), out / "driver.png")
     if args.json:
         sys.stdout.write(json.dumps(document) + "\n")
     else:

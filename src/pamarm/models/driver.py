@@ -4,10 +4,11 @@ Two drivers, selected by ``brake.driver``:
 
 * ``voltage`` — the plain drive of the paper: the yield torque follows its command through the
   coil's first-order lag, T_y' = (T_y,cmd − T_y)/τ_c (exact exponential update for a held input).
-* ``current`` — a current-controlled driver: a PI loop on the coil current of an R–L coil,
-  L di/dt = v − R i, with the coil voltage limited to ±V_s (the supply). Because V_s is well
-  above the R·I_rated the steady state needs, the loop over-excites the coil when the command
-  steps and drives it negatively to switch off. The current reference is
+* ``current`` — a current-controlled driver: feed-forward R·i* plus a PI loop on the coil
+  current of an R–L coil, L di/dt = v − R i, with the coil voltage limited to ±V_s (the supply).
+  Because V_s is well above the R·I_rated the steady state needs, the loop over-excites the coil
+  when the command steps and drives it negatively to switch off. (The feed-forward carries the
+  steady state, so the integrator only trims and leaves no slow tail after a saturated step.) The current reference is
   i* = I_rated·T_y,cmd/(T_max − T_off) and the yield torque is (T_max − T_off)·min(|i|/I_rated, 1)
   (linear in the current up to the rated current; the field lag beyond the coil is neglected).
   The integrator stops while the voltage is saturated in the direction of the error
@@ -74,8 +75,8 @@ def driver_vector(brake: BrakeParams, dt: float) -> np.ndarray:
 
 def nominal_time_constant(brake: BrakeParams) -> float:
     """Small-signal time constant of the drive [s]: τ_c for the voltage drive; for the current
-    driver the 63 % time of a small (5 %) command step, simulated finely (with K_i = K_p R/L the PI
-    zero cancels the coil pole and this is L/K_p)."""
+    driver the 63 % time of a small (5 %) command step, simulated finely (about L/(R + K_p) while
+    the integral gain is small)."""
     if brake.driver == "voltage":
         return brake.coil_time_constant
     dt = min(1e-5, brake.coil_inductance / (brake.coil_resistance + brake.current_gain_p) / 20.0)
@@ -95,7 +96,7 @@ def driver_step(dp, ds, yield_torque, yield_cmd):
     reference = rated * min(max(yield_cmd / span, 0.0), 1.0)
     current = ds[DS_CURRENT]
     error = reference - current
-    unsaturated = dp[DP_KP] * error + ds[DS_INTEGRAL]
+    unsaturated = resistance * reference + dp[DP_KP] * error + ds[DS_INTEGRAL]
     voltage = min(max(unsaturated, -supply), supply)
     if voltage == unsaturated or (unsaturated > supply and error < 0.0) or (unsaturated < -supply and error > 0.0):
         ds[DS_INTEGRAL] = min(max(ds[DS_INTEGRAL] + dp[DP_KI] * error * dp[DP_DT], -supply), supply)
