@@ -112,3 +112,14 @@ def test_cli_compare_user_errors_are_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "missing key 'load_n'" in err[0]
     assert not (tmp_path / "o" / "runs.csv").exists()
+
+
+def test_cli_compare_writes_parquet_when_pyarrow_is_installed(tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    p = tmp_path / "s.toml"
+    p.write_text(SCENARIOS)
+    out = tmp_path / "cmp"
+    assert main(["compare", "--scenarios", str(p), "--laws", "skyhook", "--no-sweep", "--no-plot", "--out", str(out)]) == 0
+    table = pq.read_table(out / "runs.parquet")
+    assert table.num_rows == 2 * 3
+    assert set(table.column("law").to_pylist()) == {"none", "energy", "skyhook"}
