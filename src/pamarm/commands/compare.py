@@ -13,7 +13,8 @@ def add_parser(sub) -> None:
         "compare", help="compare the brake laws over a scenario set",
         description="Run every brake law (each over a sweep of its free parameter) on a scenario set (default: "
                     "the paper's case plus loads 0-15 N x targets 30-90 deg x stiffness 0.05-0.2 N m/deg) and "
-                    "report each metric normalised by the brake-off run of the same scenario, with control cost.")
+                    "report each metric normalised by the brake-off run of the same scenario, with control cost. "
+                    "--target, --stiffness and --load change the rig's own case, the first scenario of the default set.")
     add_rig_options(p, controller=False)
     p.add_argument("--scenarios", metavar="FILE",
                    help="TOML file of [[scenario]] tables (name, load_n, target_deg, stiffness_nm_per_deg)")

@@ -29,7 +29,8 @@ def add_parser(sub) -> None:
         description="Optimise a brake law's free parameter (theta_alpha for the energy law) for a weighted objective "
                     "of brake-off-normalised J_v, J_e and settling time averaged over a scenario set (default: the "
                     "compare set), by a grid landscape refined with bounded Brent search (scipy.optimize); report "
-                    "the optimum, the landscape and the spread of the per-scenario optima.")
+                    "the optimum, the landscape and the spread of the per-scenario optima. --target, --stiffness and --load "
+                    "change the rig's own case (the one --paper tunes).")
     add_rig_options(p, controller=False)
     p.add_argument("--law", default="energy", choices=tuple(k for k in LAW_IDS if k != "none"),
                    help="brake law to tune (default: energy)")
