@@ -100,9 +100,10 @@ def test_clipped_switching_mode_follows_the_estimated_torque(rig):
             released = True
             break
     assert released and desired < r.brake.max_torque
-    # not dissipative (moving towards the target from above): off
+    # moving slowly towards the target from above: u_d < 0 and u_d * omega > 0, not dissipative: off
+    assert (-kp * 0.2 + kd * 0.01) * -0.01 > 0
     c.step(frame(td + 0.2, -0.01))
-    assert c.output[OUT_TORQUE] == 0.0 or (-kp * 0.2 + kd * 0.01) * -0.01 < 0
+    assert c.output[OUT_TORQUE] == 0.0
 
 
 def test_onoff_and_gaussian_latch_at_the_section(rig):
