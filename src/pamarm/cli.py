@@ -13,7 +13,7 @@ import sys
 from pamarm import __version__
 from pamarm.params import PamarmError
 
-COMMANDS = ("simulate", "reproduce", "plot", "bench", "sweep")
+COMMANDS = ("simulate", "reproduce", "plot", "bench", "sweep", "compare", "tune")
 
 
 class _Parser(argparse.ArgumentParser):
