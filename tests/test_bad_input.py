@@ -115,7 +115,7 @@ CORPUS = [
     ("duration negative", "args", ["--duration", "-1"], ["sim.duration", "-1", "(0, 3600]"]),
     ("load infinite", "args", ["--load", "inf"], ["--load", "inf", "finite number"]),
     ("target not a number", "args", ["--target", "sixty"], ["--target", "sixty", "number"]),
-    ("unknown controller", "args", ["--controller", "skyhook"], ["--controller", "skyhook", "none"]),
+    ("unknown controller", "args", ["--controller", "fuzzy_logic"], ["--controller", "fuzzy_logic", "none"]),
     ("--set without =", "args", ["--set", "sim.dt"], ["--set sim.dt", "section.key=value"]),
     ("--set without section", "args", ["--set", "dt=1e-4"], ["--set dt=1e-4", "section.key=value"]),
     ("--set unknown section", "args", ["--set", "motor.gain=1"], ["motor", "known"]),

@@ -84,7 +84,7 @@ def nominal_time_constant(brake: BrakeParams) -> float:
     return tau if math.isfinite(tau) and tau > 0 else brake.coil_inductance / brake.coil_resistance
 
 
-@jit
+@jit(inline="always")
 def driver_step(dp, ds, yield_torque, yield_cmd):
     """Advance the drive by one step with the yield command held; returns the new yield torque."""
     if dp[DP_MODE] == DRIVER_VOLTAGE:
