@@ -13,7 +13,7 @@ import sys
 from pamarm import __version__
 from pamarm.params import PamarmError
 
-COMMANDS = ("simulate",)
+COMMANDS = ("simulate", "run", "rig_emulator")
 
 
 class _Parser(argparse.ArgumentParser):

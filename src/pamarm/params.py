@@ -280,9 +280,43 @@ class SimParams(_Section):
     settle_band: float = _p("rad", 1e-6, 1.0, "half-width of the settling band")
 
 
+@dataclass(frozen=True, kw_only=True)
+class SafetyParams(_Section):
+    """Command limits, watchdog and safe state of the real-time runtime (``pamarm run``)."""
+
+    SECTION = "safety"
+    min_pressure_command: float = _p("Pa", 0.0, 1e6, "lowest gauge pressure ever commanded to a valve")
+    max_pressure_command: float = _p("Pa", 0.0, 1e6, "highest gauge pressure ever commanded to a valve")
+    max_brake_command: float = _p("V", 0.0, 24.0, "highest brake command voltage ever issued")
+    frame_timeout: float = _p("s", 1e-5, 1.0, "a sensor frame this late after its due time is missing", open_lo=True)
+    max_deadline_misses: int = _p("", 1, 100000, "this many deadline misses in a row trip the watchdog", integer=True)
+    frozen_frames: int = _p("", 0, 1000000, "this many frames with bit-identical analog readings trip the watchdog (0: off)",
+                            integer=True)
+    angle_margin: float = _p("rad", 0.0, 1.0, "encoder readings beyond the end stops by more than this are out of range")
+    max_force_reading: float = _p("N", 1.0, 1e5, "load-cell readings beyond +-this are out of range")
+    min_pressure_reading: float = _p("Pa", -1e5, 0.0, "pressure readings below this gauge pressure are out of range")
+    max_pressure_reading: float = _p("Pa", 1e4, 2e6, "pressure readings above this gauge pressure are out of range")
+    safe_valves: str = _choice(("hold", "vent"), "valves in the safe state: hold the last safe pressures, or vent to 0")
+    safe_brake_command: float = _p("V", 0.0, 24.0, "brake command voltage in the safe state (brake.max_voltage: fully on)")
+    command_timeout: float = _p("s", 1e-4, 10.0, "the rig enters its own safe state when no command arrives for this long")
+
+    def _check(self):
+        if self.min_pressure_command > self.max_pressure_command:
+            raise ParameterError(
+                f"safety.min_pressure_command = {self.min_pressure_command:g} Pa must not exceed "
+                f"safety.max_pressure_command = {self.max_pressure_command:g} Pa"
+            )
+        if self.safe_brake_command > self.max_brake_command:
+            raise ParameterError(
+                f"safety.safe_brake_command = {self.safe_brake_command:g} V is outside the allowed range "
+                f"[0, safety.max_brake_command = {self.max_brake_command:g}] V"
+            )
+
+
 SECTIONS: dict[str, type] = {
     cls.SECTION: cls
-    for cls in (MuscleParams, ArmParams, PneumaticParams, BrakeParams, SensorParams, ControllerParams, TaskParams, SimParams)
+    for cls in (MuscleParams, ArmParams, PneumaticParams, BrakeParams, SensorParams, ControllerParams, TaskParams, SimParams,
+                SafetyParams)
 }
 
 
@@ -298,6 +332,7 @@ class Rig:
     controller: ControllerParams
     task: TaskParams
     sim: SimParams
+    safety: SafetyParams
 
     def __post_init__(self):
         self._check()

@@ -1,0 +1,63 @@
+"""``pamarm rig-emulator``: the simulated rig behind the serial protocol, on a pseudo-terminal."""
+
+from __future__ import annotations
+
+import sys
+
+from pamarm.commands.common import add_rig_options
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "rig-emulator", help="emulate the rig's microcontroller on a pseudo-terminal",
+        description="Open a pseudo-terminal pair, print the port to connect to (first line on stdout), and serve "
+                    "the pamarm serial protocol with the simulated plant in real time, as the rig's firmware "
+                    "would. Connect with: pamarm run --backend serial:PORT")
+    add_rig_options(p, controller=False)
+    from pamarm.commands.run import _finite
+
+    p.add_argument("--rate", type=_finite, metavar="HZ", help="sample rate [Hz] (default: 1/controller.sample_period)")
+    p.add_argument("--settle", type=_finite, default=0.0, metavar="S",
+                   help="the host's --settle (the emulator's clock of fault times starts at the step)")
+    p.add_argument("--fault", metavar="KIND@S[:VALUE]",
+                   help="inject a fault S seconds after the step: dropout, nan, frozen, stale, crc, delay, range, exit")
+    p.add_argument("--sessions", type=int, default=1, metavar="N", help="serve N sessions, then exit (default 1)")
+    p.add_argument("--wait", type=float, default=60.0, metavar="S",
+                   help="give up if no host says HELLO within S seconds (default 60)")
+    p.set_defaults(func=run, controller=None, theta_alpha=None)
+
+
+def run(args) -> int:
+    import os
+    import tty
+
+    from pamarm.commands.run import rig_for_run
+    from pamarm.params import ParameterError
+    from pamarm.runtime.plant import Fault, FdLink, RealtimePlant
+
+    rig = rig_for_run(args)
+    if args.sessions < 1:
+        raise ParameterError(f"--sessions {args.sessions}: must be at least 1")
+    fault = Fault.parse(args.fault) if args.fault else None
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    tty.setraw(master)
+    port = os.ttyname(slave)
+    sys.stdout.write(port + "\n")
+    sys.stdout.flush()
+    link = FdLink(master)
+    plant = RealtimePlant(rig, link, fault=fault)
+    try:
+        for i in range(args.sessions):
+            why = plant.serve(hello_timeout=args.wait, pre_step=args.settle)
+            sys.stderr.write(f"pamarm rig-emulator: session {i + 1} ended: {why}"
+                             f"{f'; rig safe state: {plant.safe_entered}' if plant.safe_entered else ''}; "
+                             f"{plant.late_commands} late commands\n")
+            plant.safe_entered = None
+            plant.late_commands = 0
+            if why.startswith("no HELLO"):
+                return 1
+    finally:
+        os.close(master)
+        os.close(slave)
+    return 0

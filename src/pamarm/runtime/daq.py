@@ -1,0 +1,3 @@
+"""placeholder"""
+def open_daq_backend(spec, rig):
+    raise NotImplementedError

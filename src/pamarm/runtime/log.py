@@ -1,0 +1,92 @@
+"""Run logs written as the run goes: a killed process loses at most the last ``FLUSH_INTERVAL``.
+
+``run.csv`` is in the measured-run format: ``#`` lines are metadata and events, then one header row
+with the column names of ``pamarm simulate``'s ``timeseries.csv`` (:mod:`pamarm.sim.signals`), then
+one row per control sample; time zero is the step command. ``loop.csv`` holds the timing of every
+loop iteration. Rows are handed to the operating system (``write`` + ``flush``) at least every
+``FLUSH_INTERVAL`` of run time, so they survive the process being killed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from pamarm.sim import signals as S
+
+#: Rows reach the operating system at least this often [s of run time] (the issue allows 100 ms).
+FLUSH_INTERVAL = 0.05
+
+#: (signal name, format) of the columns of run.csv, in order; the CSV names and units are those of
+#: pamarm.sim.signals (degrees and kPa at the boundary).
+RUN_COLUMNS = (
+    ("time", "%.6f"), ("theta", "%.8g"), ("omega", "%.8g"), ("p_flexor", "%.8g"), ("p_extensor", "%.8g"),
+    ("p_cmd_flexor", "%.8g"), ("p_cmd_extensor", "%.8g"), ("f_flexor", "%.8g"), ("f_extensor", "%.8g"),
+    ("brake_cmd", "%.8g"), ("brake_torque_cmd", "%.8g"), ("elastic_energy", "%.8g"), ("vibration_energy", "%.8g"),
+    ("brake_active", "%.0f"), ("angle_measured", "%.8g"),
+)
+RUN_HEADER = ",".join(S.SIGNALS[S.INDEX[n]][2] for n, _ in RUN_COLUMNS)
+RUN_SCALES = tuple(S.SIGNALS[S.INDEX[n]][3] for n, _ in RUN_COLUMNS)
+RUN_FORMAT = ",".join(f for _, f in RUN_COLUMNS) + "\n"
+
+LOOP_HEADER = "seq,time_s,lateness_us,period_us,compute_us,deadline_miss"
+LOOP_FORMAT = "%d,%.6f,%.1f,%.1f,%.1f,%d\n"
+
+
+class _Stream:
+    def __init__(self, path: Path):
+        self.fh = open(path, "w", encoding="utf-8", buffering=1 << 16)
+        self.pending: list[str] = []
+
+    def add(self, line: str) -> None:
+        self.pending.append(line)
+
+    def flush(self) -> None:
+        if self.pending:
+            self.fh.write("".join(self.pending))
+            self.pending.clear()
+        self.fh.flush()
+
+    def close(self) -> None:
+        self.flush()
+        self.fh.close()
+
+
+class RunLog:
+    """The streaming log of one run in directory ``out`` (``run.csv``, ``loop.csv``)."""
+
+    def __init__(self, out: Path, metadata: dict):
+        self.dir = Path(out)
+        self.run = _Stream(self.dir / "run.csv")
+        self.loop = _Stream(self.dir / "loop.csv")
+        self.run.add("# pamarm measured run (time zero is the step command)\n")
+        for key, value in metadata.items():
+            self.run.add(f"# {key}: {json.dumps(value) if not isinstance(value, str) else value}\n")
+        self.run.add(RUN_HEADER + "\n")
+        self.loop.add(LOOP_HEADER + "\n")
+        self.flush()
+        self._last_flush = None
+
+    def row(self, values, timing) -> None:
+        """One control sample: ``values`` in SI in the order of RUN_COLUMNS; ``timing`` the loop.csv fields."""
+        t = values[0]
+        self.run.add(RUN_FORMAT % tuple(v * s for v, s in zip(values, RUN_SCALES)))
+        self.loop.add(LOOP_FORMAT % timing)
+        if self._last_flush is None:
+            self._last_flush = t
+        elif t - self._last_flush >= FLUSH_INTERVAL - 1e-12:
+            self.flush()
+            self._last_flush = t
+
+    def event(self, text: str) -> None:
+        """A metadata line (e.g. the safe state and its reason), handed to the OS at once."""
+        self.run.add(f"# {text}\n")
+        self.flush()
+
+    def flush(self) -> None:
+        self.run.flush()
+        self.loop.flush()
+
+    def close(self) -> None:
+        self.run.close()
+        self.loop.close()

@@ -1,0 +1,354 @@
+"""The simulated rig: the pamarm plant stepped in real time behind the rig protocol.
+
+A :class:`RealtimePlant` behaves like the rig's microcontroller: on its own monotonic clock it
+samples the sensors every period and sends a SENSOR frame, applies the newest COMMAND that arrived
+before the next sample instant (holding the last one otherwise), and enters its own safe state if
+commands stop for the handshake's command timeout. The physics are those of the simulation kernel
+(:func:`pamarm.sim.kernel.plant_step`, :func:`pamarm.sim.kernel.muscle_pair` and
+:func:`pamarm.models.sensors.measure`), with the valve dead time as the same ring of samples, so a
+run whose commands all arrive in time reproduces ``pamarm simulate`` sample for sample.
+
+With ``lockstep`` the rig waits for each command before it steps (its clock slips instead of the
+host's commands arriving late): a run then reproduces ``pamarm simulate`` exactly whatever the
+machine's load, while the loop still runs, and is timed, in real time.
+
+It serves one session over a :class:`Link` (UDP for the ``sim`` backend, a pseudo-terminal for
+``pamarm rig-emulator``). Faults can be injected for tests: see :class:`Fault`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import socket
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from pamarm._jit import jit
+from pamarm.models.brake import interp_map
+from pamarm.models.sensors import FRAME_SIZE, measure
+from pamarm.params import PamarmError, Rig
+from pamarm.runtime import protocol as P
+from pamarm.sim import kernel as K
+
+# plant state vector
+ST_THETA, ST_OMEGA, ST_P1, ST_P2, ST_PV1, ST_PV2, ST_YIELD = range(7)
+STATE_SIZE = 7
+
+
+@jit
+def advance(pp, table, state, valve_in1, valve_in2, yield_cmd, n_sub, decay_valve, decay_coil):
+    """Step the plant ``n_sub`` kernel steps with held inputs (absolute valve pressures, yield
+    torque command), exactly as :func:`pamarm.sim.kernel.simulate_kernel` does within a period."""
+    theta, omega, p1, p2 = state[ST_THETA], state[ST_OMEGA], state[ST_P1], state[ST_P2]
+    pv1, pv2, yield_torque = state[ST_PV1], state[ST_PV2], state[ST_YIELD]
+    for _ in range(n_sub):
+        (theta, omega, p1, p2, pv1, pv2, yield_torque, _f1, _f2, _tm, _tb, _td, _tg,
+         _ts) = K.plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in1, valve_in2,
+                             yield_cmd, decay_valve, decay_coil)
+    state[ST_THETA], state[ST_OMEGA], state[ST_P1], state[ST_P2] = theta, omega, p1, p2
+    state[ST_PV1], state[ST_PV2], state[ST_YIELD] = pv1, pv2, yield_torque
+
+
+@jit
+def sense(pp, table, state, frame, noise, row):
+    """The sensor frame of the current state (true sampled rate as velocity), as the kernel measures it."""
+    patm = pp[K.PP_PATM]
+    theta, omega, p1, p2 = state[ST_THETA], state[ST_OMEGA], state[ST_P1], state[ST_P2]
+    f1, f2, _, _, _, _ = K.muscle_pair(pp, table, theta, p1, p2)
+    measure(frame, theta, omega, f1, f2, p1 - patm, p2 - patm, pp[K.PP_RES], 0, math.nan, pp[K.PP_PERIOD], noise,
+            row, pp[K.PP_ANGLE_NOISE], pp[K.PP_FORCE_NOISE], pp[K.PP_PRESSURE_NOISE])
+
+
+FAULT_KINDS = ("dropout", "nan", "frozen", "stale", "crc", "delay", "range", "exit")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault the simulated rig injects from ``at`` seconds after the step command.
+
+    dropout: stop sending frames; nan: the angle reads NaN; frozen: the analog readings stop
+    changing (sequence and time still advance); stale: the same frame is sent again (sequence
+    frozen); crc: one frame with a corrupted CRC; delay: frames are delayed by ``value`` seconds;
+    range: the angle reads 90 deg beyond the upper end stop; exit: the rig process exits at once.
+    """
+
+    kind: str
+    at: float
+    value: float = 0.0
+
+    @classmethod
+    def parse(cls, text: str) -> "Fault":
+        """``KIND@SECONDS[:VALUE]``, e.g. ``nan@0.2`` or ``delay@0.2:0.004``."""
+        kind, _, rest = text.partition("@")
+        if kind not in FAULT_KINDS or not rest:
+            raise PamarmError(f"--fault {text}: expected KIND@SECONDS[:VALUE] with KIND one of {', '.join(FAULT_KINDS)}")
+        at, _, value = rest.partition(":")
+        try:
+            at_s = float(at)
+            value_f = float(value) if value else 0.0
+        except ValueError:
+            raise PamarmError(f"--fault {text}: SECONDS and VALUE must be numbers") from None
+        if not (math.isfinite(at_s) and math.isfinite(value_f)) or value_f < 0:
+            raise PamarmError(f"--fault {text}: SECONDS must be finite and VALUE finite and >= 0")
+        return cls(kind, at_s, value_f)
+
+
+class Link:
+    """A frame transport of the rig side: ``send(bytes)``, ``receive(deadline) -> list[Message]``."""
+
+    def send(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def receive(self, deadline: float) -> list[P.Message]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+class UdpLink(Link):
+    """One frame per datagram on 127.0.0.1 (rig side of the ``sim`` backend)."""
+
+    def __init__(self, sock: socket.socket, peer):
+        self.sock = sock
+        self.peer = peer
+        self.sock.setblocking(False)
+        self.parser = P.FrameParser()
+
+    def send(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.peer)
+        except OSError:
+            pass  # the host is gone; its absence is noticed by the command timeout
+
+    def receive(self, deadline: float) -> list[P.Message]:
+        out: list[P.Message] = []
+        while True:
+            wait = max(0.0, deadline - time.monotonic()) if not out else 0.0
+            r, _, _ = select.select([self.sock], [], [], wait)
+            if not r:
+                return out
+            try:
+                data = self.sock.recv(4096)
+            except OSError:
+                return out
+            out.extend(self.parser.feed(data))
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class FdLink(Link):
+    """A byte stream on a file descriptor (the master side of a pseudo-terminal)."""
+
+    def __init__(self, fd: int):
+        self.fd = fd
+        self.parser = P.FrameParser()
+
+    def send(self, data: bytes) -> None:
+        try:
+            os.write(self.fd, data)
+        except OSError:
+            pass
+
+    def receive(self, deadline: float) -> list[P.Message]:
+        out: list[P.Message] = []
+        while True:
+            wait = max(0.0, deadline - time.monotonic()) if not out else 0.0
+            r, _, _ = select.select([self.fd], [], [], wait)
+            if not r:
+                return out
+            try:
+                data = os.read(self.fd, 4096)
+            except OSError:  # EIO: nobody has the other side open
+                time.sleep(min(wait, 0.001))
+                if time.monotonic() >= deadline:
+                    return out
+                continue
+            if not data:
+                return out
+            out.extend(self.parser.feed(data))
+
+
+def sleep_until(deadline: float, spin: float = 1.5e-4) -> None:
+    """Sleep to ``deadline`` on the monotonic clock: a coarse sleep, then a short spin."""
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0.0:
+            return
+        if left > spin:
+            time.sleep(left - spin)
+
+
+class RealtimePlant:
+    """The pamarm plant as a rig with its own clock (see the module docstring)."""
+
+    def __init__(self, rig: Rig, link: Link, *, fault: Fault | None = None, float64: bool = False,
+                 guard: float = 5e-5, lockstep: bool = False):
+        from pamarm.sim.engine import Setup
+
+        self.rig = rig
+        self.link = link
+        self.fault = fault
+        self.float64 = float64
+        self.guard = guard
+        self.lockstep = lockstep
+        setup = Setup(rig)
+        self.setup = setup
+        self.pp = setup.plant
+        self.table = setup.packed_table
+        self.period = rig.controller.sample_period
+        self.n_sub = setup.steps_per_period
+        self.delay = setup.delay_periods
+        self.patm = rig.pneumatics.atmospheric_pressure
+        self.pmax = rig.pneumatics.max_pressure
+        self.decay_valve = math.exp(-rig.sim.dt / rig.pneumatics.valve_time_constant)
+        self.decay_coil = math.exp(-rig.sim.dt / rig.brake.coil_time_constant)
+        self.map_voltage, self.map_yield = setup.map_voltage, setup.map_yield
+        self.late_commands = 0
+        self.safe_entered = None
+        # compile (or load from the cache) the plant functions now, not at the first sample
+        warm = np.zeros(STATE_SIZE)
+        warm[ST_P1] = warm[ST_P2] = warm[ST_PV1] = warm[ST_PV2] = self.patm
+        sense(self.pp, self.table, warm, np.zeros(FRAME_SIZE), np.zeros((0, 5)), 0)
+        advance(self.pp, self.table, warm, self.patm, self.patm, 0.0, 1, self.decay_valve, self.decay_coil)
+        interp_map(0.0, self.map_voltage, self.map_yield)
+
+    # -- one session ------------------------------------------------------------------------------
+    def serve(self, *, hello_timeout: float = 30.0, pre_step: float = 0.0) -> str:
+        """Wait for HELLO, answer, wait for START, then run until STOP or the command timeout.
+        Returns why the session ended."""
+        deadline = time.monotonic() + hello_timeout
+        command_timeout = None
+        while command_timeout is None:
+            if time.monotonic() > deadline:
+                return "no HELLO from the host"
+            for m in self.link.receive(min(deadline, time.monotonic() + 0.1)):
+                if m.type == P.HELLO and m.crc_ok:
+                    version, period_us, timeout_us = P.HELLO_PAYLOAD.unpack(m.payload)
+                    flags = P.ACK_VELOCITY | (P.ACK_FLOAT64 if self.float64 else 0)
+                    self.link.send(P.hello_ack(0, self.period, flags))
+                    if version != P.PROTOCOL_VERSION:
+                        self.link.send(P.encode(P.ERROR, 0, bytes([1]) + b"unsupported protocol version"))
+                        continue
+                    if abs(period_us - round(self.period * 1e6)) > 0:
+                        self.link.send(P.encode(P.ERROR, 0, bytes([2]) + b"sample period differs from the rig's"))
+                        continue
+                    command_timeout = timeout_us * 1e-6
+        while True:
+            if time.monotonic() > deadline:
+                return "no START from the host"
+            msgs = self.link.receive(min(deadline, time.monotonic() + 0.1))
+            if any(m.type == P.START and m.crc_ok for m in msgs):
+                break
+        return self._run(command_timeout, pre_step)
+
+    def _run(self, command_timeout: float, pre_step: float) -> str:
+        setup, rig = self.setup, self.rig
+        n_pre = int(round(pre_step / self.period))
+        state = np.zeros(STATE_SIZE)
+        p_init = setup.p_initial
+        state[ST_THETA] = rig.task.initial_angle
+        state[ST_P1] = state[ST_PV1] = self.patm + p_init[0]
+        state[ST_P2] = state[ST_PV2] = self.patm + p_init[1]
+        ring = np.empty((self.delay + 1, 2))
+        ring[:, 0], ring[:, 1] = p_init[0], p_init[1]
+        noise = setup.noise()
+        if noise.shape[0]:
+            noise = np.random.default_rng(rig.sensors.seed).standard_normal((setup.n_periods + n_pre + 2, noise.shape[1]))
+        frame = np.zeros(FRAME_SIZE)
+        held = (float(p_init[0]), float(p_init[1]), 0.0)
+        last_command_time = time.monotonic()
+        fault = self.fault
+        frozen_values = None
+        stale_frame = None
+        crc_done = False
+        start = time.monotonic()
+        k = 0
+        while True:
+            tick = start + k * self.period
+            sleep_until(tick)
+            t_step = (k - n_pre) * self.period
+            faulty = fault is not None and t_step >= fault.at - 1e-12
+            if faulty and fault.kind == "exit":
+                os._exit(3)
+            sense(self.pp, self.table, state, frame, noise, min(k, noise.shape[0] - 1) if noise.shape[0] else 0)
+            values = [float(v) for v in frame]
+            if faulty and fault.kind == "nan":
+                values[0] = math.nan
+            elif faulty and fault.kind == "range":
+                values[0] = rig.arm.angle_max + math.pi / 2
+            elif faulty and fault.kind == "frozen":
+                frozen_values = frozen_values or values
+                values = frozen_values
+            data = P.sensor(k, round(k * self.period * 1e6), values, float64=self.float64)
+            if faulty and fault.kind == "stale":
+                stale_frame = stale_frame or data
+                data = stale_frame
+            if faulty and fault.kind == "crc" and not crc_done:
+                data = data[:-2] + bytes([data[-2] ^ 0xFF, data[-1]])
+                crc_done = True
+            if faulty and fault.kind == "delay":
+                sleep_until(time.monotonic() + (fault.value or 3 * self.period))
+            if not (faulty and fault.kind == "dropout"):
+                self.link.send(data)
+            # wait for this sample's command until just before the next sample instant
+            got = False
+            next_tick = start + (k + 1) * self.period
+            wait_until = next_tick - self.guard if not self.lockstep else last_command_time + command_timeout
+            while not got:
+                msgs = self.link.receive(wait_until)
+                if not msgs:
+                    break
+                for m in msgs:
+                    if not m.crc_ok:
+                        continue
+                    if m.type == P.STOP:
+                        self._enter_safe("STOP from the host", held)
+                        return "stopped by the host"
+                    if m.type == P.COMMAND:
+                        p1, p2, brake, safe = P.decode_command(m.payload)
+                        held = (p1, p2, brake)
+                        last_command_time = time.monotonic()
+                        if safe:
+                            self.safe_entered = self.safe_entered or "safe command from the host"
+                        if m.seq >= k:
+                            got = True
+            if got and self.lockstep and time.monotonic() > next_tick - self.guard:
+                start += time.monotonic() - (next_tick - self.guard)  # lockstep: the clock waits for the host
+            if not got:
+                self.late_commands += 1
+                if time.monotonic() - last_command_time > command_timeout:
+                    self._enter_safe("command timeout", held)
+                    self.link.send(P.encode(P.ERROR, k, bytes([3]) + (
+                        f"command timeout: no command for {command_timeout * 1e3:g} ms; the rig is in its safe state"
+                    ).encode()))
+                    return "command timeout: the host stopped sending commands"
+            # apply: dead-time ring of pressure commands (clipped by the valve), coil drive map
+            slot = k % (self.delay + 1)
+            ring[slot, 0], ring[slot, 1] = held[0], held[1]
+            late = (k - self.delay) % (self.delay + 1)
+            valve_in1 = self.patm + min(max(ring[late, 0], 0.0), self.pmax)
+            valve_in2 = self.patm + min(max(ring[late, 1], 0.0), self.pmax)
+            yield_cmd = interp_map(held[2], self.map_voltage, self.map_yield)
+            advance(self.pp, self.table, state, valve_in1, valve_in2, yield_cmd, self.n_sub, self.decay_valve,
+                    self.decay_coil)
+            k += 1
+
+    def _enter_safe(self, reason: str, held) -> None:
+        self.safe_entered = self.safe_entered or reason
+
+
+def serve_udp(rig: Rig, sock: socket.socket, host_port: int, fault: Fault | None = None, pre_step: float = 0.0,
+              lockstep: bool = False) -> None:
+    """Entry point of the ``sim`` backend's rig process: serve one session on ``sock`` (bound on
+    127.0.0.1 by the parent) to the host's UDP port."""
+    link = UdpLink(sock, ("127.0.0.1", host_port))
+    try:
+        RealtimePlant(rig, link, fault=fault, float64=True, lockstep=lockstep).serve(pre_step=pre_step)
+    finally:
+        link.close()

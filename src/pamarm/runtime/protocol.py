@@ -1,0 +1,173 @@
+"""The pamarm rig protocol: framed binary messages between the host loop and a rig.
+
+The same frames travel over a serial line (a microcontroller, or ``pamarm rig-emulator`` on a
+pseudo-terminal) and, one frame per datagram, over UDP to the simulated rig. The README's section
+"On the rig: real-time runtime" is the specification firmware is written against; this module is
+its reference implementation.
+
+Frame (little-endian)::
+
+    offset  size  field
+    0       2     sync bytes 0xA5 0x5A
+    2       1     protocol version (PROTOCOL_VERSION)
+    3       1     message type
+    4       4     sequence number, uint32
+    8       1     payload length N (0..255)
+    9       N     payload
+    9+N     2     CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) of bytes 2 .. 8+N
+
+A receiver hunts for the sync bytes, so it resynchronises after garbage; a frame whose CRC does
+not match is reported (never silently used).
+"""
+
+from __future__ import annotations
+
+import binascii
+import math
+import struct
+from dataclasses import dataclass
+
+PROTOCOL_VERSION = 1
+SYNC = b"\xa5\x5a"
+HEADER = struct.Struct("<2sBBIB")  # sync, version, type, seq, length
+HEADER_SIZE = HEADER.size  # 9
+CRC = struct.Struct("<H")
+MAX_PAYLOAD = 255
+
+# message types
+HELLO = 0x01  # host -> rig: u16 version, u32 sample period [us], u32 command timeout [us]
+HELLO_ACK = 0x02  # rig -> host: u16 version, u32 sample period [us], u8 flags (bit 0: rig sends velocity)
+START = 0x03  # host -> rig: empty; the rig starts sampling with seq 0
+STOP = 0x04  # host -> rig: empty; the rig enters its safe state and waits for a new HELLO
+SENSOR = 0x10  # rig -> host: u32 time [us], 6 x f32 (angle, velocity, 2 forces, 2 pressures)
+COMMAND = 0x20  # host -> rig: 3 x f32 (p_flexor, p_extensor [Pa gauge], brake [V]), u8 flags (bit 0: safe state)
+ERROR = 0x7F  # rig -> host: u8 code, UTF-8 text
+
+TYPE_NAMES = {HELLO: "HELLO", HELLO_ACK: "HELLO_ACK", START: "START", STOP: "STOP", SENSOR: "SENSOR",
+              COMMAND: "COMMAND", ERROR: "ERROR"}
+
+HELLO_PAYLOAD = struct.Struct("<HII")
+HELLO_ACK_PAYLOAD = struct.Struct("<HIB")
+SENSOR_PAYLOAD = struct.Struct("<I6f")
+SENSOR_PAYLOAD_F64 = struct.Struct("<I6d")  # same layout in float64 (simulated rig over UDP, flag bit 1)
+COMMAND_PAYLOAD = struct.Struct("<3fB")
+ACK_VELOCITY = 0x01
+ACK_FLOAT64 = 0x02
+COMMAND_SAFE = 0x01
+
+SENSOR_FRAME_SIZE = HEADER_SIZE + SENSOR_PAYLOAD.size + CRC.size  # 39 bytes
+COMMAND_FRAME_SIZE = HEADER_SIZE + COMMAND_PAYLOAD.size + CRC.size  # 24 bytes
+
+
+def crc16(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor); check value
+    of b"123456789" is 0x29B1."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+def encode(msg_type: int, seq: int, payload: bytes = b"", version: int = PROTOCOL_VERSION) -> bytes:
+    """One frame."""
+    if len(payload) > MAX_PAYLOAD:
+        raise ValueError(f"payload of {len(payload)} bytes is longer than {MAX_PAYLOAD}")
+    head = HEADER.pack(SYNC, version, msg_type, seq & 0xFFFFFFFF, len(payload))
+    body = head[2:] + payload
+    return head + payload + CRC.pack(crc16(body))
+
+
+@dataclass(frozen=True)
+class Message:
+    """A decoded frame; ``crc_ok`` False means the bytes arrived but failed the CRC."""
+
+    version: int
+    type: int
+    seq: int
+    payload: bytes
+    crc_ok: bool = True
+
+
+class FrameParser:
+    """Incremental decoder of a byte stream into :class:`Message` objects (resynchronises on sync)."""
+
+    def __init__(self):
+        self._buf = bytearray()
+        self.discarded = 0  # bytes skipped while hunting for sync
+
+    def feed(self, data: bytes) -> list[Message]:
+        self._buf += data
+        out = []
+        buf = self._buf
+        while True:
+            i = buf.find(SYNC)
+            if i < 0:
+                keep = 1 if buf[-1:] == SYNC[:1] else 0
+                self.discarded += len(buf) - keep
+                del buf[: len(buf) - keep]
+                break
+            if i > 0:
+                self.discarded += i
+                del buf[:i]
+            if len(buf) < HEADER_SIZE:
+                break
+            _, version, msg_type, seq, length = HEADER.unpack_from(buf)
+            total = HEADER_SIZE + length + CRC.size
+            if len(buf) < total:
+                break
+            (crc,) = CRC.unpack_from(buf, HEADER_SIZE + length)
+            ok = crc == crc16(bytes(buf[2 : HEADER_SIZE + length]))
+            if ok or msg_type in TYPE_NAMES:
+                out.append(Message(version, msg_type, seq, bytes(buf[HEADER_SIZE : HEADER_SIZE + length]), ok))
+                del buf[:total]
+            else:
+                # a false sync inside garbage: skip one byte and hunt again
+                self.discarded += 1
+                del buf[:1]
+        return out
+
+
+# payload helpers ------------------------------------------------------------------------------
+
+def hello(seq: int, sample_period: float, command_timeout: float) -> bytes:
+    return encode(HELLO, seq, HELLO_PAYLOAD.pack(PROTOCOL_VERSION, round(sample_period * 1e6),
+                                                  round(command_timeout * 1e6)))
+
+
+def hello_ack(seq: int, sample_period: float, flags: int) -> bytes:
+    return encode(HELLO_ACK, seq, HELLO_ACK_PAYLOAD.pack(PROTOCOL_VERSION, round(sample_period * 1e6), flags))
+
+
+def sensor(seq: int, time_us: int, values, *, float64: bool = False) -> bytes:
+    """SENSOR frame: rig time [us] and angle [rad], velocity [rad/s] (NaN: none), force flexor,
+    force extensor [N], pressure flexor, pressure extensor [Pa gauge]."""
+    layout = SENSOR_PAYLOAD_F64 if float64 else SENSOR_PAYLOAD
+    return encode(SENSOR, seq, layout.pack(time_us & 0xFFFFFFFF, *values))
+
+
+def command(seq: int, p_flexor: float, p_extensor: float, brake: float, safe: bool = False) -> bytes:
+    return encode(COMMAND, seq, COMMAND_PAYLOAD.pack(p_flexor, p_extensor, brake, COMMAND_SAFE if safe else 0))
+
+
+def decode_sensor(payload: bytes) -> tuple[int, tuple[float, ...]]:
+    if len(payload) == SENSOR_PAYLOAD.size:
+        t, *v = SENSOR_PAYLOAD.unpack(payload)
+    elif len(payload) == SENSOR_PAYLOAD_F64.size:
+        t, *v = SENSOR_PAYLOAD_F64.unpack(payload)
+    else:
+        raise ValueError(f"SENSOR payload of {len(payload)} bytes; expected {SENSOR_PAYLOAD.size} or {SENSOR_PAYLOAD_F64.size}")
+    return t, tuple(v)
+
+
+def decode_command(payload: bytes) -> tuple[float, float, float, bool]:
+    if len(payload) != COMMAND_PAYLOAD.size:
+        raise ValueError(f"COMMAND payload of {len(payload)} bytes; expected {COMMAND_PAYLOAD.size}")
+    p1, p2, b, flags = COMMAND_PAYLOAD.unpack(payload)
+    return p1, p2, b, bool(flags & COMMAND_SAFE)
+
+
+def max_rate(baud: int) -> float:
+    """Highest sample rate [Hz] a serial line of ``baud`` carries (8N1: 10 bits a byte, the
+    larger of the two directions' frames)."""
+    return baud / (10.0 * max(SENSOR_FRAME_SIZE, COMMAND_FRAME_SIZE))
+
+
+def is_finite(values) -> bool:
+    return all(math.isfinite(v) for v in values)
