@@ -299,7 +299,6 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                 gc.enable()
     periods = np.diff(release[:k]) if k > 1 else np.zeros(0)
     jitter = np.abs(periods - period) * 1e6
-    import os as _o
     return RunReport(
         loops=k,
         deadline_misses=misses,
