@@ -29,8 +29,8 @@ RUN_HEADER = ",".join(S.SIGNALS[S.INDEX[n]][2] for n, _ in RUN_COLUMNS)
 RUN_SCALES = tuple(S.SIGNALS[S.INDEX[n]][3] for n, _ in RUN_COLUMNS)
 RUN_FORMAT = ",".join(f for _, f in RUN_COLUMNS) + "\n"
 
-LOOP_HEADER = "seq,time_s,lateness_us,period_us,compute_us,deadline_miss"
-LOOP_FORMAT = "%d,%.6f,%.1f,%.1f,%.1f,%d\n"
+LOOP_HEADER = "seq,time_s,release_monotonic_s,lateness_us,period_us,compute_us,deadline_miss"
+LOOP_FORMAT = "%d,%.6f,%.6f,%.1f,%.1f,%.1f,%d\n"
 
 
 class _Stream:

@@ -280,7 +280,7 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                           out[OUT_TORQUE], out[OUT_ELASTIC], out[OUT_KINETIC] + out[OUT_ELASTIC], out[OUT_ACTIVE],
                           frame.angle)
                 if log is not None:
-                    log.row(row, (k, t_run, (now - (t0 + k * period)) * 1e6,
+                    log.row(row, (k, t_run, now, (now - (t0 + k * period)) * 1e6,
                                   (now - release[k - 1]) * 1e6 if k else period * 1e6, compute[k] * 1e6, late))
                 k += 1
                 if misses_in_row >= max_misses:

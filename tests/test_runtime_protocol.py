@@ -1,0 +1,65 @@
+"""The rig protocol: CRC, framing, resynchronisation, payload layouts."""
+
+import math
+import struct
+
+from hypothesis import given
+from hypothesis import strategies as st
+
+from pamarm.runtime import protocol as P
+
+
+def test_crc_is_ccitt_false():
+    # the published check value of CRC-16/CCITT-FALSE
+    assert P.crc16(b"123456789") == 0x29B1
+
+
+def test_frame_layout_matches_the_specification():
+    frame = P.encode(P.COMMAND, 0x01020304, b"\xaa\xbb")
+    assert frame[:2] == b"\xa5\x5a"
+    assert frame[2] == P.PROTOCOL_VERSION
+    assert frame[3] == P.COMMAND
+    assert frame[4:8] == b"\x04\x03\x02\x01"  # little-endian sequence number
+    assert frame[8] == 2
+    assert frame[9:11] == b"\xaa\xbb"
+    assert struct.unpack("<H", frame[11:])[0] == P.crc16(frame[2:11])
+    assert len(P.sensor(0, 0, [0.0] * 6)) == P.SENSOR_FRAME_SIZE == 39
+    assert len(P.command(0, 0.0, 0.0, 0.0)) == P.COMMAND_FRAME_SIZE == 24
+
+
+finite32 = st.floats(-1e6, 1e6, width=32)
+
+
+@given(seq=st.integers(0, 2**32 - 1), t=st.integers(0, 2**32 - 1), values=st.lists(finite32, min_size=6, max_size=6),
+       junk=st.binary(max_size=40), split=st.integers(0, 80))
+def test_sensor_round_trip_through_garbage_and_split_reads(seq, t, values, junk, split):
+    data = junk + P.sensor(seq, t, values) + P.command(seq, 1.0, 2.0, 3.0, True)
+    parser = P.FrameParser()
+    msgs = parser.feed(data[:split]) + parser.feed(data[split:])
+    sensors = [m for m in msgs if m.type == P.SENSOR and m.crc_ok]
+    commands = [m for m in msgs if m.type == P.COMMAND and m.crc_ok]
+    assert len(sensors) == 1 and len(commands) == 1
+    assert sensors[0].seq == seq
+    t2, v2 = P.decode_sensor(sensors[0].payload)
+    assert t2 == t and list(v2) == values
+    assert P.decode_command(commands[0].payload) == (1.0, 2.0, 3.0, True)
+
+
+def test_a_corrupted_frame_is_reported_not_used_and_the_next_one_decodes():
+    good = P.sensor(7, 7000, [0.5, 0.0, 10.0, 20.0, 1e5, 2e5])
+    bad = bytearray(P.sensor(6, 6000, [0.4, 0.0, 10.0, 20.0, 1e5, 2e5]))
+    bad[12] ^= 0x01  # one flipped bit in the payload
+    msgs = P.FrameParser().feed(bytes(bad) + good)
+    assert [(m.seq, m.crc_ok) for m in msgs] == [(6, False), (7, True)]
+
+
+def test_float64_sensor_payload_for_the_simulated_rig():
+    values = [math.pi, -1.0 / 3.0, 123.456789012345, 0.1, 1e5 / 3, 7e4 / 7]
+    _, decoded = P.decode_sensor(P.FrameParser().feed(P.sensor(1, 1, values, float64=True))[0].payload)
+    assert list(decoded) == values
+
+
+def test_serial_rate_limit():
+    # 39-byte frames at 10 bits a byte: 921600 baud carries 2363 frames/s, 115200 only 295
+    assert 2300 < P.max_rate(921600) < 2400
+    assert P.max_rate(115200) < 1000
