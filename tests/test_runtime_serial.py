@@ -1,0 +1,189 @@
+"""The serial path end to end: ``pamarm run --backend serial:PORT`` against ``pamarm rig-emulator``
+on a pseudo-terminal pair, and the command's behaviour on faults, bad input and Ctrl-C."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from pamarm.runtime import protocol as P
+from pamarm.runtime.backends import SerialBackend
+from pamarm.runtime.interface import RigError
+
+PAMARM = [sys.executable, "-m", "pamarm.cli"]
+RELAXED = ["--set", "safety.frame_timeout=0.5", "--set", "safety.max_deadline_misses=100000",
+           "--set", "safety.command_timeout=5"]
+
+
+class Emulator:
+    def __init__(self, *args):
+        self.proc = subprocess.Popen([*PAMARM, "rig-emulator", "--wait", "20", *args], stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+        self.port = self.proc.stdout.readline().strip()
+        assert self.port.startswith("/dev/"), self.proc.stderr.read()
+
+    def finish(self):
+        try:
+            out, err = self.proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, err = self.proc.communicate()
+        return err
+
+
+def pamarm(*args, timeout=60):
+    return subprocess.run([*PAMARM, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_serial_run_against_the_emulator_matches_the_simulation(tmp_path):
+    emu = Emulator("--duration", "0.4", *RELAXED)
+    p = pamarm("run", "--backend", f"serial:{emu.port}", "--duration", "0.4", "--json", "--log", str(tmp_path / "log"),
+               *RELAXED)
+    err = emu.finish()
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    sim = json.loads(pamarm("simulate", "--duration", "0.4", "--json").stdout)
+    assert s["safe_state"] is None and s["loops"] == 401
+    assert s["backend"].startswith("serial:") and s["rate_hz"] == 1000.0
+    for key in ("deadline_misses", "period_jitter_p50_us", "period_jitter_p99_us", "period_jitter_max_us",
+                "compute_p99_us"):
+        assert isinstance(s[key], (int, float)), key
+    # float32 on the wire and commands held when late: the README's tolerance
+    assert s["speed_integral_rad"] == pytest.approx(sim["speed_integral_rad"], rel=0.02)
+    assert abs(s["final_angle_deg"] - sim["final_angle_deg"]) < 0.5
+    assert "stopped by the host" in err
+    log = tmp_path / "log"
+    assert sorted(os.listdir(log)) == ["config.toml", "loop.csv", "run.csv", "summary.json"]
+    lines = (log / "run.csv").read_text().splitlines()
+    data = [ln for ln in lines if not ln.startswith("#")]
+    assert data[0].startswith("time_s,theta_deg,")
+    assert len(data) == 1 + 401 and float(data[1].split(",")[0]) == 0.0
+    assert json.loads((log / "summary.json").read_text())["loops"] == 401
+
+
+def test_corrupted_frame_from_the_emulator_reaches_the_safe_state(tmp_path):
+    emu = Emulator("--rate", "100", "--fault", "crc@0.2", *RELAXED)
+    p = pamarm("run", "--backend", f"serial:{emu.port}", "--rate", "100", "--duration", "0.5", "--json",
+               "--log", str(tmp_path), *RELAXED)
+    emu.finish()
+    assert p.returncode == 1, p.stderr
+    s = json.loads(p.stdout)
+    assert s["safe_state"].startswith("corrupted frame: CRC mismatch (SENSOR seq 20)")
+    assert s["safe_state_latency_us"] <= 10000  # within one 10 ms period
+    assert s["loops"] == 20
+    assert "corrupted frame: CRC mismatch" in (tmp_path / "run.csv").read_text()
+
+
+def wait_for_rows(run_csv, n, timeout=30):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and (not run_csv.exists() or run_csv.read_text().count("\n") < n):
+        time.sleep(0.02)
+
+
+def test_killed_emulator_is_a_lost_transport(tmp_path):
+    emu = Emulator("--rate", "100", *RELAXED)
+    host = subprocess.Popen([*PAMARM, "run", "--backend", f"serial:{emu.port}", "--rate", "100", "--duration", "20",
+                             "--json", "--log", str(tmp_path), *RELAXED], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    wait_for_rows(tmp_path / "run.csv", 30)
+    emu.proc.kill()
+    out, err = host.communicate(timeout=20)
+    emu.finish()
+    assert host.returncode == 1, err
+    s = json.loads(out)
+    assert s["safe_state"].startswith("lost transport: serial port"), s["safe_state"]
+    assert s["safe_state_latency_us"] <= 10000
+    assert 0 < s["loops"] < 2000
+    assert "lost transport" in (tmp_path / "run.csv").read_text()
+
+
+def test_rate_mismatch_is_refused_in_one_line():
+    emu = Emulator("--rate", "100")
+    p = pamarm("run", "--backend", f"serial:{emu.port}", "--rate", "200", "--duration", "0.1")
+    emu.proc.kill()
+    emu.finish()
+    assert p.returncode == 2
+    assert p.stderr.count("\n") == 1 and "the rig samples every 10000 us; the loop needs 5000 us" in p.stderr
+
+
+def test_protocol_version_mismatch_is_refused():
+    master, slave = os.openpty()
+    import tty
+
+    tty.setraw(master)
+    tty.setraw(slave)
+
+    def firmware_v2():
+        parser = P.FrameParser()
+        end = time.monotonic() + 5
+        while time.monotonic() < end:
+            for m in parser.feed(os.read(master, 256)):
+                if m.type == P.HELLO:
+                    os.write(master, P.encode(P.HELLO_ACK, 0, P.HELLO_ACK_PAYLOAD.pack(2, 1000, 0), version=2))
+                    return
+
+    t = threading.Thread(target=firmware_v2, daemon=True)
+    t.start()
+    backend = SerialBackend(os.ttyname(slave))
+    with pytest.raises(RigError, match="the rig speaks protocol version 2; pamarm speaks version 1"):
+        backend.open(1e-3, 0.05)
+    backend.close()
+    t.join(5)
+    os.close(master)
+    os.close(slave)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--backend", "bogus"], "unknown backend"),
+    (["--backend", "serial:/dev/null@115200"], "115200 baud carries at most 295 samples/s"),
+    (["--backend", "serial:nonexistent-port"], "cannot open the port"),
+    (["--backend", "serial:x@fast"], "BAUD must be a whole number"),
+    (["--backend", "sim", "--fault", "melt@1"], "expected KIND@SECONDS"),
+    (["--backend", "serial:x", "--fault", "nan@1"], "--fault is injected by the simulated rig"),
+    (["--backend", "sim", "--rate", "0"], "--rate 0"),
+    (["--backend", "sim", "--rate", "3000"], "must divide controller.sample_period"),
+    (["--backend", "sim", "--set", "safety.frame_timeout=0"], "safety.frame_timeout = 0 s is outside"),
+])
+def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
+    p = pamarm("run", *args, "--log", str(tmp_path / "log"))
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.count("\n") == 1 and needle in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
+    assert not (tmp_path / "log" / "run.csv").exists()
+
+
+def test_ctrl_c_reaches_the_safe_state_and_writes_the_summary(tmp_path):
+    proc = subprocess.Popen([*PAMARM, "run", "--backend", "sim", "--duration", "20", "--json", "--log", str(tmp_path),
+                             *RELAXED], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run_csv = tmp_path / "run.csv"
+    wait_for_rows(run_csv, 300)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 130, err
+    s = json.loads(out)
+    assert s["safe_state"] == "interrupted (Ctrl-C)" and s["safe_state_latency_us"] <= 1000
+    assert "safe state at t = " in run_csv.read_text() and (tmp_path / "summary.json").exists()
+
+
+def test_killed_host_leaves_a_readable_log(tmp_path):
+    proc = subprocess.Popen([*PAMARM, "run", "--backend", "sim", "--duration", "20", "--log", str(tmp_path), *RELAXED],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run_csv = tmp_path / "run.csv"
+    wait_for_rows(run_csv, 500)
+    proc.kill()
+    killed_at = time.monotonic()
+    proc.wait(10)
+    lines = [ln for ln in run_csv.read_text().splitlines() if not ln.startswith("#")]
+    rows = [list(map(float, ln.split(","))) for ln in lines[1:]]  # every line complete and numeric
+    assert len(rows) > 400 and all(len(r) == len(lines[0].split(",")) for r in rows)
+    times = [r[0] for r in rows]
+    assert times == sorted(times) and times[0] == 0.0
+    loop = (tmp_path / "loop.csv").read_text().splitlines()
+    last_release = float(loop[-1].split(",")[2])
+    # rows reach the OS every 50 ms; allow for the machine's scheduling delays on top
+    assert killed_at - last_release < 0.5
