@@ -49,7 +49,6 @@ def run(args) -> int:
     from pamarm.io.output import atomic_write_text, json_safe, prepare_dir
     from pamarm.params import ParameterError
     from pamarm.runtime.backends import open_backend
-    from pamarm.runtime.interface import RigError
     from pamarm.runtime.log import RunLog
     from pamarm.runtime.loop import console_progress, request_realtime, run_loop
     from pamarm.runtime.plant import Fault
@@ -71,7 +70,7 @@ def run(args) -> int:
     log = None
     try:
         backend.open(period, rig.safety.command_timeout)
-    except RigError:
+    except BaseException:  # a refused handshake or Ctrl-C: release the transport and the rig process
         backend.close()
         raise
     try:

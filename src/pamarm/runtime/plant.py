@@ -347,6 +347,9 @@ def serve_udp(rig: Rig, sock: socket.socket, host_port: int, fault: Fault | None
               lockstep: bool = False) -> None:
     """Entry point of the ``sim`` backend's rig process: serve one session on ``sock`` (bound on
     127.0.0.1 by the parent) to the host's UDP port."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's: it stops this rig with STOP
     link = UdpLink(sock, ("127.0.0.1", host_port))
     try:
         RealtimePlant(rig, link, fault=fault, float64=True, lockstep=lockstep).serve(pre_step=pre_step)
