@@ -41,7 +41,8 @@ def pamarm(*args, timeout=60):
 
 
 def test_serial_run_against_the_emulator_matches_the_simulation(tmp_path):
-    emu = Emulator("--duration", "0.4", *RELAXED)
+    """Lockstep emulator: the serial path (framing, float32 values, handshake) reproduces the simulation."""
+    emu = Emulator("--duration", "0.4", "--lockstep", *RELAXED)
     p = pamarm("run", "--backend", f"serial:{emu.port}", "--duration", "0.4", "--json", "--log", str(tmp_path / "log"),
                *RELAXED)
     err = emu.finish()
@@ -53,9 +54,10 @@ def test_serial_run_against_the_emulator_matches_the_simulation(tmp_path):
     for key in ("deadline_misses", "period_jitter_p50_us", "period_jitter_p99_us", "period_jitter_max_us",
                 "compute_p99_us"):
         assert isinstance(s[key], (int, float)), key
-    # float32 on the wire and commands held when late: the README's tolerance
-    assert s["speed_integral_rad"] == pytest.approx(sim["speed_integral_rad"], rel=0.02)
-    assert abs(s["final_angle_deg"] - sim["final_angle_deg"]) < 0.5
+    # float32 on the wire: agreement to single precision
+    for key in ("speed_integral_rad", "difference_area_rad_s", "rise_time_s", "final_angle_deg", "rms_brake_cmd_v"):
+        assert s[key] == pytest.approx(sim[key], rel=1e-5), key
+    assert abs(s["overshoot_deg"] - sim["overshoot_deg"]) < 1e-4
     assert "stopped by the host" in err
     log = tmp_path / "log"
     assert sorted(os.listdir(log)) == ["config.toml", "loop.csv", "run.csv", "summary.json"]

@@ -21,6 +21,9 @@ def add_parser(sub) -> None:
                    help="the host's --settle (the emulator's clock of fault times starts at the step)")
     p.add_argument("--fault", metavar="KIND@S[:VALUE]",
                    help="inject a fault S seconds after the step: dropout, nan, frozen, stale, crc, delay, range, exit")
+    p.add_argument("--lockstep", action="store_true",
+                   help="wait for each command before stepping (the rig's clock slips instead of commands arriving "
+                        "late): reproduces pamarm simulate exactly on a loaded machine")
     p.add_argument("--sessions", type=int, default=1, metavar="N", help="serve N sessions, then exit (default 1)")
     p.add_argument("--wait", type=float, default=60.0, metavar="S",
                    help="give up if no host says HELLO within S seconds (default 60)")
@@ -46,7 +49,7 @@ def run(args) -> int:
     sys.stdout.write(port + "\n")
     sys.stdout.flush()
     link = FdLink(master)
-    plant = RealtimePlant(rig, link, fault=fault)
+    plant = RealtimePlant(rig, link, fault=fault, lockstep=args.lockstep)
     try:
         for i in range(args.sessions):
             why = plant.serve(hello_timeout=args.wait, pre_step=args.settle)

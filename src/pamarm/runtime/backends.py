@@ -76,6 +76,8 @@ class FramedBackend(RigBackend):
                         raise RigError(f"{self.name}: the rig samples every {period_us} us; the loop needs "
                                        f"{round(sample_period * 1e6)} us (--rate must match the rig)")
                     self.provides_velocity = bool(flags & P.ACK_VELOCITY)
+                    if flags & P.ACK_LOCKSTEP:  # the rig's clock waits for ours: the grid follows it at once
+                        self.clock_follow = 1.0
                     # an ERROR may follow an ACK (the rig states its objection after identifying itself)
                     m2 = self._next(time.monotonic() + 0.02)
                     if m2 is not None and m2.type == P.ERROR:

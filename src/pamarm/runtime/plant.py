@@ -230,7 +230,8 @@ class RealtimePlant:
             for m in self.link.receive(min(deadline, time.monotonic() + 0.1)):
                 if m.type == P.HELLO and m.crc_ok:
                     version, period_us, timeout_us = P.HELLO_PAYLOAD.unpack(m.payload)
-                    flags = P.ACK_VELOCITY | (P.ACK_FLOAT64 if self.float64 else 0)
+                    flags = (P.ACK_VELOCITY | (P.ACK_FLOAT64 if self.float64 else 0)
+                             | (P.ACK_LOCKSTEP if self.lockstep else 0))
                     self.link.send(P.hello_ack(0, self.period, flags))
                     if version != P.PROTOCOL_VERSION:
                         self.link.send(P.encode(P.ERROR, 0, bytes([1]) + b"unsupported protocol version"))

@@ -36,7 +36,7 @@ MAX_PAYLOAD = 255
 
 # message types
 HELLO = 0x01  # host -> rig: u16 version, u32 sample period [us], u32 command timeout [us]
-HELLO_ACK = 0x02  # rig -> host: u16 version, u32 sample period [us], u8 flags (bit 0: rig sends velocity)
+HELLO_ACK = 0x02  # rig -> host: u16 version, u32 sample period [us], u8 flags (bit 0: velocity, 1: float64, 2: lockstep)
 START = 0x03  # host -> rig: empty; the rig starts sampling with seq 0
 STOP = 0x04  # host -> rig: empty; the rig enters its safe state and waits for a new HELLO
 SENSOR = 0x10  # rig -> host: u32 time [us], 6 x f32 (angle, velocity, 2 forces, 2 pressures)
@@ -53,6 +53,7 @@ SENSOR_PAYLOAD_F64 = struct.Struct("<I6d")  # same layout in float64 (simulated 
 COMMAND_PAYLOAD = struct.Struct("<3fB")
 ACK_VELOCITY = 0x01
 ACK_FLOAT64 = 0x02
+ACK_LOCKSTEP = 0x04  # the rig waits for each command before it steps (an emulator, never real hardware)
 COMMAND_SAFE = 0x01
 
 SENSOR_FRAME_SIZE = HEADER_SIZE + SENSOR_PAYLOAD.size + CRC.size  # 39 bytes
