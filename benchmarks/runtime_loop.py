@@ -34,7 +34,7 @@ def run_json(args):
 
 
 def serial_run(duration, extra):
-    emu = subprocess.Popen([*PAMARM, "rig-emulator", "--duration", str(duration), *RELAXED], stdout=subprocess.PIPE,
+    emu = subprocess.Popen([*PAMARM, "rig-emulator", "--duration", str(duration), *RELAXED, *extra], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
     port = emu.stdout.readline().strip()
     try:
@@ -47,12 +47,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=6.0)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--realtime", action="store_true", help="pass --realtime to pamarm run")
+    ap.add_argument("--realtime", action="store_true", help="pass --realtime to pamarm run and pamarm rig-emulator")
+    ap.add_argument("--backends", default="sim,sim:lockstep,serial", help="comma-separated subset to run")
     a = ap.parse_args()
     extra = ["--realtime"] if a.realtime else []
     sim = run_json(["simulate", "--duration", str(a.duration), "--json"])
     rows = []
-    for backend in ("sim", "sim:lockstep", "serial"):
+    chosen = a.backends.split(",")
+    for backend in chosen:
         for i in range(a.repeats):
             if backend == "serial":
                 s = serial_run(a.duration, extra)
@@ -61,10 +63,10 @@ def main() -> None:
             rows.append((backend, s))
             print(backend, i, {k: s[k] for k in LOOP}, "safe_state:", s["safe_state"], flush=True)
     print("\nmetric differences run - simulate (max |diff| over the repeats):")
-    print("| metric | simulate | " + " | ".join(b for b in ("sim", "sim:lockstep", "serial")) + " |")
+    print("| metric | simulate | " + " | ".join(chosen) + " |")
     for k in METRICS:
         cells = []
-        for b in ("sim", "sim:lockstep", "serial"):
+        for b in chosen:
             diffs = [abs(s[k] - sim[k]) for bb, s in rows if bb == b and s[k] is not None and sim[k] is not None]
             cells.append(f"{max(diffs):.2g}" if diffs else "n/a")
         print(f"| {k} | {sim[k]:.4g} | " + " | ".join(cells) + " |")

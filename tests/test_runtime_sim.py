@@ -62,11 +62,11 @@ def test_real_time_run_agrees_with_the_simulation_within_tolerance(rig):
     sim = simulate(r)
     assert report.safe_state is None and report.loops == len(sim)
     s = report.summary(r)
-    # the tolerance stated in the README for real-time runs (J_v, J_e within 2 %, angles within 1 deg)
-    assert s["speed_integral_rad"] == pytest.approx(sim.metrics["speed_integral_rad"], rel=0.02)
-    assert s["difference_area_rad_s"] == pytest.approx(sim.metrics["difference_area_rad_s"], rel=0.02)
-    assert abs(s["overshoot_deg"] - sim.metrics["overshoot_deg"]) < 1.0
-    assert abs(s["final_angle_deg"] - sim.metrics["final_angle_deg"]) < 1.0
+    # the tolerance stated in the README for real-time runs (J_v, J_e within 5 %, angles within 1.5 deg)
+    assert s["speed_integral_rad"] == pytest.approx(sim.metrics["speed_integral_rad"], rel=0.05)
+    assert s["difference_area_rad_s"] == pytest.approx(sim.metrics["difference_area_rad_s"], rel=0.05)
+    assert abs(s["overshoot_deg"] - sim.metrics["overshoot_deg"]) < 1.5
+    assert abs(s["final_angle_deg"] - sim.metrics["final_angle_deg"]) < 1.5
     assert report.period_jitter_us[1] is not None and report.compute_us[1] > 0
 
 

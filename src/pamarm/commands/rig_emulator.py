@@ -24,6 +24,8 @@ def add_parser(sub) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="wait for each command before stepping (the rig's clock slips instead of commands arriving "
                         "late): reproduces pamarm simulate exactly on a loaded machine")
+    p.add_argument("--realtime", action="store_true",
+                   help="request real-time (SCHED_FIFO) scheduling (Linux, needs CAP_SYS_NICE); if refused, say so")
     p.add_argument("--sessions", type=int, default=1, metavar="N", help="serve N sessions, then exit (default 1)")
     p.add_argument("--wait", type=float, default=60.0, metavar="S",
                    help="give up if no host says HELLO within S seconds (default 60)")
@@ -42,6 +44,12 @@ def run(args) -> int:
     if args.sessions < 1:
         raise ParameterError(f"--sessions {args.sessions}: must be at least 1")
     fault = Fault.parse(args.fault) if args.fault else None
+    if args.realtime:
+        from pamarm.runtime.loop import request_realtime
+
+        refused = request_realtime()
+        if refused:
+            sys.stderr.write(f"pamarm rig-emulator: warning: {refused}; running without it\n")
     master, slave = os.openpty()
     tty.setraw(slave)
     tty.setraw(master)

@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
                     "microcontroller on a serial port (serial:PORT[@BAUD]) or a DAQ card (nidaqmx:MAP.toml, "
                     "labjack:MAP.toml). Faults, deadline misses and Ctrl-C drive the rig to its safe state.")
     p.add_argument("--backend", required=True, metavar="BACKEND",
-                   help="sim | serial:PORT[@BAUD] (default 921600 baud) | nidaqmx:MAP.toml | labjack:MAP.toml")
+                   help="sim | sim:lockstep | serial:PORT[@BAUD] (default 921600 baud) | nidaqmx:MAP.toml | labjack:MAP.toml")
     add_rig_options(p)
     p.add_argument("--rate", type=_finite, metavar="HZ", help="control rate [Hz] (default: 1/controller.sample_period)")
     p.add_argument("--settle", type=_finite, default=0.0, metavar="S",
