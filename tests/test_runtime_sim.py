@@ -191,3 +191,35 @@ def test_difference_velocity_when_the_loop_estimates_it(rig):
     np.testing.assert_allclose(report.data[:, 2], expected, atol=5e-3)
     assert np.max(np.abs(expected)) > 1.0  # the arm does move
     assert math.isfinite(report.summary(r)["speed_integral_rad"])
+
+
+def test_settle_rows_precede_the_step_and_leave_the_metrics_unchanged(rig):
+    r = rig.replace(sim={"duration": 0.4}, safety=RELAXED)
+    backend = SimBackend(r, lockstep=True, pre_step=0.05)
+    try:
+        backend.open(r.controller.sample_period, r.safety.command_timeout)
+        report = run_loop(r, backend, settle=0.05)
+    finally:
+        backend.close()
+    sim = simulate(r)
+    assert report.safe_state is None and report.loops == 50 + len(sim)
+    assert report.data[0, 0] == pytest.approx(-0.05) and report.data[50, 0] == 0.0
+    # before the step the valves get the initial pressures; from t = 0 the target's
+    assert report.data[0, 5] == pytest.approx(sim.provenance["pressures_initial_pa"][0], rel=1e-6)
+    assert report.data[50, 5] == pytest.approx(sim.provenance["pressures_target_pa"][0], rel=1e-6)
+    s = report.summary(r)
+    assert s["speed_integral_rad"] == pytest.approx(sim.metrics["speed_integral_rad"], rel=1e-5)
+
+
+def test_console_progress_line():
+    import io
+
+    from pamarm.runtime.loop import console_progress
+
+    out = io.StringIO()
+    release = np.arange(10) * 1e-3
+    release[5] += 2e-4
+    console_progress(out)(0.009, 10, 1, release, np.full(10, 5e-5), 1e-3)
+    line = out.getvalue()
+    assert line.startswith("\r") and "loops 10" in line and "misses 1" in line
+    assert "jitter p99 200 us" in line and "compute p99 50 us" in line  # two periods 200 us off
