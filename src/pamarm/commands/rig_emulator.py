@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
                         "late): reproduces pamarm simulate exactly on a loaded machine")
     p.add_argument("--realtime", action="store_true",
                    help="request real-time (SCHED_FIFO) scheduling (Linux, needs CAP_SYS_NICE); if refused, say so")
-    p.add_argument("--sessions", type=int, default=1, metavar="N", help="serve N sessions, then exit (default 1)")
+    p.add_argument("--connections", type=int, default=1, metavar="N", help="serve N connections, then exit (default 1)")
     p.add_argument("--wait", type=float, default=60.0, metavar="S",
                    help="give up if no host says HELLO within S seconds (default 60)")
     p.set_defaults(func=run, controller=None, theta_alpha=None)
@@ -41,8 +41,8 @@ def run(args) -> int:
     from pamarm.runtime.plant import Fault, FdLink, RealtimePlant
 
     rig = rig_for_run(args)
-    if args.sessions < 1:
-        raise ParameterError(f"--sessions {args.sessions}: must be at least 1")
+    if args.connections < 1:
+        raise ParameterError(f"--connections {args.connections}: must be at least 1")
     fault = Fault.parse(args.fault) if args.fault else None
     if args.realtime:
         from pamarm.runtime.loop import request_realtime
@@ -59,9 +59,9 @@ def run(args) -> int:
     link = FdLink(master)
     plant = RealtimePlant(rig, link, fault=fault, lockstep=args.lockstep)
     try:
-        for i in range(args.sessions):
+        for i in range(args.connections):
             why = plant.serve(hello_timeout=args.wait, pre_step=args.settle)
-            sys.stderr.write(f"pamarm rig-emulator: session {i + 1} ended: {why}"
+            sys.stderr.write(f"pamarm rig-emulator: connection {i + 1} ended: {why}"
                              f"{f'; rig safe state: {plant.safe_entered}' if plant.safe_entered else ''}; "
                              f"{plant.late_commands} late commands\n")
             plant.safe_entered = None

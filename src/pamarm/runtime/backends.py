@@ -66,7 +66,7 @@ class FramedBackend(RigBackend):
                 if not m.crc_ok:
                     continue
                 if m.type == P.ERROR:
-                    raise RigError(f"{self.name}: the rig refused the session: {m.payload[1:].decode(errors='replace')}")
+                    raise RigError(f"{self.name}: the rig refused the connection: {m.payload[1:].decode(errors='replace')}")
                 if m.type == P.HELLO_ACK:
                     version, period_us, flags = P.HELLO_ACK_PAYLOAD.unpack(m.payload)
                     if version != P.PROTOCOL_VERSION or m.version != P.PROTOCOL_VERSION:
@@ -81,7 +81,7 @@ class FramedBackend(RigBackend):
                     # an ERROR may follow an ACK (the rig states its objection after identifying itself)
                     m2 = self._next(time.monotonic() + 0.02)
                     if m2 is not None and m2.type == P.ERROR:
-                        raise RigError(f"{self.name}: the rig refused the session: "
+                        raise RigError(f"{self.name}: the rig refused the connection: "
                                        f"{m2.payload[1:].decode(errors='replace')}")
                     if m2 is not None:
                         self.queue.appendleft(m2)

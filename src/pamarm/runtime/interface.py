@@ -13,7 +13,7 @@ from pamarm.params import PamarmError
 
 
 class RigError(PamarmError):
-    """The rig cannot be reached or refuses the session (reported before the loop starts)."""
+    """The rig cannot be reached or refuses the connection (reported before the loop starts)."""
 
 
 class TransportError(PamarmError, OSError):
@@ -93,4 +93,4 @@ class RigBackend:
         return None
 
     def close(self) -> None:
-        """Stop the session and release the transport; must not raise."""
+        """Stop the connection and release the transport; must not raise."""

@@ -12,7 +12,7 @@ With ``lockstep`` the rig waits for each command before it steps (its clock slip
 host's commands arriving late): a run then reproduces ``pamarm simulate`` exactly whatever the
 machine's load, while the loop still runs, and is timed, in real time.
 
-It serves one session over a :class:`Link` (UDP for the ``sim`` backend, a pseudo-terminal for
+It serves one connection over a :class:`Link` (UDP for the ``sim`` backend, a pseudo-terminal for
 ``pamarm rig-emulator``). Faults can be injected for tests: see :class:`Fault`.
 """
 
@@ -218,10 +218,10 @@ class RealtimePlant:
         advance(self.pp, self.table, warm, self.patm, self.patm, 0.0, 1, self.decay_valve, self.decay_coil)
         interp_map(0.0, self.map_voltage, self.map_yield)
 
-    # -- one session ------------------------------------------------------------------------------
+    # -- one connection ------------------------------------------------------------------------------
     def serve(self, *, hello_timeout: float = 30.0, pre_step: float = 0.0) -> str:
         """Wait for HELLO, answer, wait for START, then run until STOP or the command timeout.
-        Returns why the session ended."""
+        Returns why the connection ended."""
         deadline = time.monotonic() + hello_timeout
         command_timeout = None
         while command_timeout is None:
@@ -346,7 +346,7 @@ class RealtimePlant:
 
 def serve_udp(rig: Rig, sock: socket.socket, host_port: int, fault: Fault | None = None, pre_step: float = 0.0,
               lockstep: bool = False) -> None:
-    """Entry point of the ``sim`` backend's rig process: serve one session on ``sock`` (bound on
+    """Entry point of the ``sim`` backend's rig process: serve one connection on ``sock`` (bound on
     127.0.0.1 by the parent) to the host's UDP port."""
     import signal
 

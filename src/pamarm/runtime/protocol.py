@@ -125,7 +125,7 @@ class FrameParser:
         return out
 
 
-# payload helpers ------------------------------------------------------------------------------
+# payload builders ------------------------------------------------------------------------------
 
 def hello(seq: int, sample_period: float, command_timeout: float) -> bytes:
     return encode(HELLO, seq, HELLO_PAYLOAD.pack(PROTOCOL_VERSION, round(sample_period * 1e6),
