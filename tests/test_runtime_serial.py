@@ -68,17 +68,27 @@ def test_serial_run_against_the_emulator_matches_the_simulation(tmp_path):
     assert json.loads((log / "summary.json").read_text())["loops"] == 401
 
 
-def test_corrupted_frame_from_the_emulator_reaches_the_safe_state(tmp_path):
-    emu = Emulator("--rate", "100", "--fault", "crc@0.2", *RELAXED)
-    p = pamarm("run", "--backend", f"serial:{emu.port}", "--rate", "100", "--duration", "0.5", "--json",
-               "--log", str(tmp_path), *RELAXED)
+STRICT_10HZ = ["--rate", "10", "--duration", "0.8", "--set", "safety.frame_timeout=0.08"]
+
+
+@pytest.mark.parametrize("fault,args,needle,loops", [
+    ("crc@0.2", ["--rate", "100", "--duration", "0.5"], "corrupted frame: CRC mismatch (SENSOR seq 20)", 20),
+    ("nan@0.2", ["--rate", "100", "--duration", "0.5"], "non-finite sensor value: angle", 20),
+    ("frozen@0.3", ["--rate", "10", "--duration", "0.8", "--set", "safety.frozen_frames=3"], "frozen sensor values", 6),
+    ("dropout@0.3", STRICT_10HZ, "missing sensor frame: sequence 3 not received", 3),
+    ("delay@0.3:0.09", STRICT_10HZ, "missing sensor frame: sequence 3 not received", 3),
+])
+def test_emulator_faults_reach_the_safe_state(tmp_path, fault, args, needle, loops):
+    rate = args[args.index("--rate") + 1]
+    emu = Emulator("--rate", rate, "--fault", fault, *RELAXED)
+    p = pamarm("run", "--backend", f"serial:{emu.port}", *RELAXED, *args, "--json", "--log", str(tmp_path))
     emu.finish()
     assert p.returncode == 1, p.stderr
     s = json.loads(p.stdout)
-    assert s["safe_state"].startswith("corrupted frame: CRC mismatch (SENSOR seq 20)")
-    assert s["safe_state_latency_us"] <= 10000  # within one 10 ms period
-    assert s["loops"] == 20
-    assert "corrupted frame: CRC mismatch" in (tmp_path / "run.csv").read_text()
+    assert s["safe_state"].startswith(needle), s["safe_state"]
+    assert s["safe_state_latency_us"] <= 1e6 / float(rate)  # within one period of the detection
+    assert s["loops"] == loops  # tripped on the injected fault, not before
+    assert needle in (tmp_path / "run.csv").read_text()
 
 
 def wait_for_rows(run_csv, n, timeout=30):

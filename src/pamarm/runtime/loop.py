@@ -198,9 +198,12 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
         safe_reason = reason
         if log is not None:
             t_run = (k - n_pre) * period
-            log.event(f"safe state at t = {t_run:.6f} s (sample {k}, {safe_latency:.0f} us after detection): {reason}; "
-                      f"command p_flexor {cmd.p_flexor / 1e3:.1f} kPa, p_extensor {cmd.p_extensor / 1e3:.1f} kPa, "
-                      f"brake {cmd.brake:.2f} V")
+            try:
+                log.event(f"safe state at t = {t_run:.6f} s (sample {k}, {safe_latency:.0f} us after detection): {reason}; "
+                          f"command p_flexor {cmd.p_flexor / 1e3:.1f} kPa, p_extensor {cmd.p_extensor / 1e3:.1f} kPa, "
+                          f"brake {cmd.brake:.2f} V")
+            except OSError:  # the rig is already safe; a full disk must not hide that
+                pass
 
     gc_was_enabled = gc.isenabled()
     gc.disable()  # no collector pauses inside the loop (it allocates no reference cycles)
