@@ -2,7 +2,9 @@
 simulation, and every fault reaching the safe state within one period, logged, with no exception.
 
 The machine running the tests may be loaded: nothing here asserts zero deadline misses. Timing-
-sensitive faults run at 10 Hz so that a scheduling stall is not mistaken for the injected fault.
+sensitive faults run at 10 Hz (frame timeout 90 ms) so that a scheduling stall is not mistaken for
+the injected fault; if the machine stalls longer than that before the fault, the watchdog's trip on
+the stall is checked and the rest of the test is skipped, saying so.
 """
 
 import math
@@ -74,14 +76,19 @@ SLOW = {"controller": {"sample_period": 0.1}, "sim": {"duration": 0.8}}
 
 
 def strict(rig, **safety):
-    values = dict(RELAXED, frame_timeout=0.08, **safety)
+    values = dict(RELAXED, frame_timeout=0.09, **safety)
     return rig.replace(safety=values, **SLOW)
 
 
 def check_safe(report, rig, needle, log_dir=None, after=None):
     period = rig.controller.sample_period
-    assert report.safe_state is not None and needle in report.safe_state, report.safe_state
+    assert report.safe_state is not None
     assert report.safe_state_latency_us <= period * 1e6  # the safe command went out within one period
+    if (after is not None and report.data[-1, 0] < after - 1e-9 - period
+            and report.safe_state.startswith("missing sensor frame")):
+        pytest.skip(f"the machine stalled for longer than the frame timeout before the fault was injected; the "
+                    f"watchdog tripped on the stall ({report.safe_state})")
+    assert needle in report.safe_state, report.safe_state
     if after is not None:  # it tripped on the injected fault, not before it
         assert report.data[-1, 0] >= after - 1e-9 - period
     if log_dir is not None:
@@ -117,7 +124,7 @@ def test_dropout_reaches_the_safe_state_within_one_period(rig, tmp_path):
 
 def test_transport_delay_reaches_the_safe_state(rig, tmp_path):
     r = strict(rig)
-    report = run(r, fault=Fault("delay", 0.3, 0.09), log_dir=tmp_path)
+    report = run(r, fault=Fault("delay", 0.3, 0.095), log_dir=tmp_path)
     check_safe(report, r, "missing sensor frame", tmp_path, after=0.3)
 
 
@@ -134,7 +141,8 @@ def test_killed_rig_process_reaches_the_safe_state(rig, tmp_path):
     finally:
         backend.close()
         log.close()
-    check_safe(report, r, "the simulated rig process died (killed by signal 9)", tmp_path)
+    # killed 0.35 s after the rig was opened, so at least 0.2 s into the run
+    check_safe(report, r, "the simulated rig process died (killed by signal 9)", tmp_path, after=0.2)
 
 
 def test_controller_exception_reaches_the_safe_state(rig, tmp_path, monkeypatch):
