@@ -132,17 +132,21 @@ def test_killed_rig_process_reaches_the_safe_state(rig, tmp_path):
     r = strict(rig)
     backend = SimBackend(r)
     log = RunLog(tmp_path, {})
+    killed = []
+
+    def kill_once_running(t_run, *_):  # the loop's progress callback: SIGKILL the rig 0.2 s into the run
+        if t_run >= 0.2 and not killed:
+            os.kill(backend.pid, signal.SIGKILL)
+            killed.append(t_run)
+
     try:
         backend.open(r.controller.sample_period, r.safety.command_timeout)
-        killer = threading.Timer(0.35, os.kill, (backend.pid, signal.SIGKILL))
-        killer.start()
-        report = run_loop(r, backend, log=log)
-        killer.join()
+        report = run_loop(r, backend, log=log, progress=kill_once_running)
     finally:
         backend.close()
         log.close()
-    # killed 0.35 s after the rig was opened, so at least 0.2 s into the run
-    check_safe(report, r, "the simulated rig process died (killed by signal 9)", tmp_path, after=0.2)
+    assert killed
+    check_safe(report, r, "the simulated rig process died (killed by signal 9)", tmp_path, after=killed[0])
 
 
 def test_controller_exception_reaches_the_safe_state(rig, tmp_path, monkeypatch):
