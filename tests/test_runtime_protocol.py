@@ -63,3 +63,10 @@ def test_serial_rate_limit():
     # 39-byte frames at 10 bits a byte: 921600 baud carries 2363 frames/s, 115200 only 295
     assert 2300 < P.max_rate(921600) < 2400
     assert P.max_rate(115200) < 1000
+
+
+def test_a_false_sync_in_garbage_does_not_swallow_the_next_frame():
+    good = P.sensor(3604480, 0, [0.0] * 6)
+    for junk in (P.SYNC, P.SYNC + b"\xa5", b"\x00" + P.SYNC + b"\x01\x10\xff\xff\xff\xff\xff"):
+        msgs = P.FrameParser().feed(junk + good)
+        assert [(m.type, m.seq, m.crc_ok) for m in msgs] == [(P.SENSOR, 3604480, True)], junk

@@ -5,7 +5,8 @@ host keeps an absolute grid of due times d_k = t0 + k T on the monotonic clock, 
 first frame and corrected towards the earliest arrivals (so that it follows the rig's clock drift,
 ``backend.clock_follow`` = 1e-3 of a late offset per sample, but not its latency jitter). Iteration k:
 
-1. waits for frame k until d_k + ``safety.frame_timeout`` (absolute deadline); none: safe state;
+1. waits for frame k until d_k + ``safety.frame_timeout`` (absolute deadline); none, or one the
+   loop only gets later than that (a stall of the host): safe state;
 2. checks it (:class:`~pamarm.runtime.safety.Watchdog`); a bad frame: safe state;
 3. runs the pressure controller and the brake law (the very objects the simulation uses), clips
    the command into the rig file's limits and writes it;
@@ -233,6 +234,11 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                     trip(reason, detected)
                     break
                 now = frame.received
+                if k and backend.clock_follow < 1.0 and now > limit:
+                    # it came in time but the loop took it too late (a stall of the host): stale when used
+                    trip(f"late sensor frame: sequence {frame.seq} read {(now - due) * 1e3:.3g} ms after its due time "
+                         f"(safety.frame_timeout = {frame_timeout * 1e3:.3g} ms)", now)
+                    break
                 if k == 0:
                     t0 = now
                 else:

@@ -16,8 +16,9 @@ Frame (little-endian)::
     9       N     payload
     9+N     2     CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) of bytes 2 .. 8+N
 
-A receiver hunts for the sync bytes, so it resynchronises after garbage; a frame whose CRC does
-not match is reported (never silently used).
+A receiver hunts for the sync bytes and takes a header as a frame only if its version is 1..15 and
+its length is one its type allows (so it resynchronises after garbage); a frame whose CRC does not
+match is reported (never silently used).
 """
 
 from __future__ import annotations
@@ -55,6 +56,13 @@ ACK_VELOCITY = 0x01
 ACK_FLOAT64 = 0x02
 ACK_LOCKSTEP = 0x04  # the rig waits for each command before it steps (an emulator, never real hardware)
 COMMAND_SAFE = 0x01
+
+#: allowed payload lengths per message type: a header announcing anything else is not a frame
+PAYLOAD_SIZES = {
+    HELLO: (HELLO_PAYLOAD.size,), HELLO_ACK: (HELLO_ACK_PAYLOAD.size,), START: (0,), STOP: (0,),
+    SENSOR: (SENSOR_PAYLOAD.size, SENSOR_PAYLOAD_F64.size), COMMAND: (COMMAND_PAYLOAD.size,),
+    ERROR: tuple(range(1, MAX_PAYLOAD + 1)),
+}
 
 SENSOR_FRAME_SIZE = HEADER_SIZE + SENSOR_PAYLOAD.size + CRC.size  # 39 bytes
 COMMAND_FRAME_SIZE = HEADER_SIZE + COMMAND_PAYLOAD.size + CRC.size  # 24 bytes
@@ -110,18 +118,18 @@ class FrameParser:
             if len(buf) < HEADER_SIZE:
                 break
             _, version, msg_type, seq, length = HEADER.unpack_from(buf)
+            if not (1 <= version <= 15 and length in PAYLOAD_SIZES.get(msg_type, ())):
+                # a false sync (in garbage, or a corrupted header): skip one byte and hunt again
+                self.discarded += 1
+                del buf[:1]
+                continue
             total = HEADER_SIZE + length + CRC.size
             if len(buf) < total:
                 break
             (crc,) = CRC.unpack_from(buf, HEADER_SIZE + length)
             ok = crc == crc16(bytes(buf[2 : HEADER_SIZE + length]))
-            if ok or msg_type in TYPE_NAMES:
-                out.append(Message(version, msg_type, seq, bytes(buf[HEADER_SIZE : HEADER_SIZE + length]), ok))
-                del buf[:total]
-            else:
-                # a false sync inside garbage: skip one byte and hunt again
-                self.discarded += 1
-                del buf[:1]
+            out.append(Message(version, msg_type, seq, bytes(buf[HEADER_SIZE : HEADER_SIZE + length]), ok))
+            del buf[:total]
         return out
 
 
