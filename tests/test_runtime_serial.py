@@ -175,12 +175,14 @@ def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
 
 def test_ctrl_c_reaches_the_safe_state_and_writes_the_summary(tmp_path):
     proc = subprocess.Popen([*PAMARM, "run", "--backend", "sim", "--duration", "20", "--json", "--log", str(tmp_path),
-                             *RELAXED], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             *RELAXED], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     run_csv = tmp_path / "run.csv"
     wait_for_rows(run_csv, 300)
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the host and the simulated rig's process
     out, err = proc.communicate(timeout=20)
     assert proc.returncode == 130, err
+    assert "Traceback" not in err
     s = json.loads(out)
     assert s["safe_state"] == "interrupted (Ctrl-C)" and s["safe_state_latency_us"] <= 1000
     assert "safe state at t = " in run_csv.read_text() and (tmp_path / "summary.json").exists()
