@@ -187,3 +187,11 @@ def test_reference_on_random_valid_rigs(rig, data):
     assert np.all(ref["tau_brake"] * ref["omega"] <= 1e-12)
     gained = ref["kinetic_energy"] + ref["potential_energy"] - ref["potential_energy"][0]
     assert np.max(np.abs(ref["energy_residual"])) <= 1e-4 * np.max(np.abs(gained)) + 1e-9
+
+
+def test_reference_refuses_the_current_driver_it_does_not_model(rig):
+    from pamarm.params import ParameterError
+    from pamarm.sim.reference import simulate_reference
+
+    with pytest.raises(ParameterError, match="brake.driver = 'current' is not modelled"):
+        simulate_reference(rig.replace(brake={"driver": "current"}, sim={"duration": 0.01}))

@@ -29,6 +29,7 @@ import numpy as np
 
 from pamarm._jit import jit
 from pamarm.models.brake import interp_map
+from pamarm.models.driver import DS_SIZE
 from pamarm.models.sensors import FRAME_SIZE, measure
 from pamarm.params import PamarmError, Rig
 from pamarm.runtime import protocol as P
@@ -40,15 +41,16 @@ STATE_SIZE = 7
 
 
 @jit
-def advance(pp, table, state, valve_in1, valve_in2, yield_cmd, n_sub, decay_valve, decay_coil):
+def advance(pp, table, state, valve_in1, valve_in2, yield_cmd, n_sub, decay_valve, decay_coil, dp, ds):
     """Step the plant ``n_sub`` kernel steps with held inputs (absolute valve pressures, yield
-    torque command), exactly as :func:`pamarm.sim.kernel.simulate_kernel` does within a period."""
+    torque command), exactly as :func:`pamarm.sim.kernel.simulate_kernel` does within a period.
+    ``dp``, ``ds``: the brake driver's parameters and mutable state (:mod:`pamarm.models.driver`)."""
     theta, omega, p1, p2 = state[ST_THETA], state[ST_OMEGA], state[ST_P1], state[ST_P2]
     pv1, pv2, yield_torque = state[ST_PV1], state[ST_PV2], state[ST_YIELD]
     for _ in range(n_sub):
         (theta, omega, p1, p2, pv1, pv2, yield_torque, _f1, _f2, _tm, _tb, _td, _tg,
          _ts) = K.plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in1, valve_in2,
-                             yield_cmd, decay_valve, decay_coil)
+                             yield_cmd, decay_valve, decay_coil, dp, ds)
     state[ST_THETA], state[ST_OMEGA], state[ST_P1], state[ST_P2] = theta, omega, p1, p2
     state[ST_PV1], state[ST_PV2], state[ST_YIELD] = pv1, pv2, yield_torque
 
@@ -200,6 +202,7 @@ class RealtimePlant:
         setup = Setup(rig)
         self.setup = setup
         self.pp = setup.plant
+        self.driver = setup.driver
         self.table = setup.packed_table
         self.period = rig.controller.sample_period
         self.n_sub = setup.steps_per_period
@@ -215,7 +218,8 @@ class RealtimePlant:
         warm = np.zeros(STATE_SIZE)
         warm[ST_P1] = warm[ST_P2] = warm[ST_PV1] = warm[ST_PV2] = self.patm
         sense(self.pp, self.table, warm, np.zeros(FRAME_SIZE), np.zeros((0, 5)), 0)
-        advance(self.pp, self.table, warm, self.patm, self.patm, 0.0, 1, self.decay_valve, self.decay_coil)
+        advance(self.pp, self.table, warm, self.patm, self.patm, 0.0, 1, self.decay_valve, self.decay_coil,
+                self.driver, np.zeros(DS_SIZE))
         interp_map(0.0, self.map_voltage, self.map_yield)
 
     # -- one connection ------------------------------------------------------------------------------
@@ -252,6 +256,7 @@ class RealtimePlant:
         setup, rig = self.setup, self.rig
         n_pre = int(round(pre_step / self.period))
         state = np.zeros(STATE_SIZE)
+        driver_state = np.zeros(DS_SIZE)
         p_init = setup.p_initial
         state[ST_THETA] = rig.task.initial_angle
         state[ST_P1] = state[ST_PV1] = self.patm + p_init[0]
@@ -337,7 +342,7 @@ class RealtimePlant:
             valve_in2 = self.patm + min(max(ring[late, 1], 0.0), self.pmax)
             yield_cmd = interp_map(held[2], self.map_voltage, self.map_yield)
             advance(self.pp, self.table, state, valve_in1, valve_in2, yield_cmd, self.n_sub, self.decay_valve,
-                    self.decay_coil)
+                    self.decay_coil, self.driver, driver_state)
             k += 1
 
     def _enter_safe(self, reason: str, held) -> None:

@@ -45,7 +45,7 @@ from pamarm.models.pneumatics import chamber_pressure_rate as _chamber_pressure_
 from pamarm.models.pneumatics import iso6358_mass_flow as _iso6358_mass_flow
 from pamarm.models.sensors import FRAME_SIZE
 from pamarm.models.sensors import measure as _measure
-from pamarm.params import PamarmError, Rig
+from pamarm.params import ParameterError, PamarmError, Rig
 from pamarm.sim import kernel as K
 from pamarm.sim import signals as S
 from pamarm.sim.result import SimulationResult
@@ -257,6 +257,11 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
     metrics as :func:`pamarm.sim.engine.simulate`; raises :class:`~pamarm.sim.engine.SimulationError`
     on a failed run unless ``throw=False``.
     """
+    if rig.brake.driver != "voltage":
+        raise ParameterError(
+            f"brake.driver = {rig.brake.driver!r} is not modelled by the reference solver; allowed with "
+            f"sim.integrator = reference: voltage"
+        )
     from pamarm.sim.engine import Setup, SimulationError, Status, result_metrics
 
     if method not in METHODS:
