@@ -23,6 +23,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--workers", type=int)
+    ap.add_argument("--executor", choices=("processes", "threads"), default="processes")
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory(prefix="pamarm-mc-") as tmp:
@@ -31,6 +32,7 @@ def main() -> None:
                    "--out", str(Path(tmp) / f"mc{n}.parquet")]
             for s in SWEEP_SAMPLES:
                 cmd += ["--sample", s]
+            cmd += ["--executor", args.executor]
             if args.workers:
                 cmd += ["--workers", str(args.workers)]
             t0 = time.perf_counter()

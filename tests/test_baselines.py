@@ -65,7 +65,14 @@ def test_lqr_gains_match_the_closed_form_and_stabilise(rig):
     s, c, inertia = rig.task.stiffness, 0.01, rig.inertia
     for q in (1.0, 100.0, 1e4):
         kp, kd = lqr_gains(s, c, inertia, q, 1.0)
-        # for I e'' = -S e - c e' + u with R = 1 the Riccati solution gives k_p = sqrt(S^2 + q) - S
+        # against scipy's general Riccati solver for I e'' = -S e - c e' + u, R = 1
+        from scipy.linalg import solve_continuous_are
+
+        am = np.array([[0.0, 1.0], [-s / inertia, -c / inertia]])
+        bm = np.array([[0.0], [1.0 / inertia]])
+        pm = solve_continuous_are(am, bm, np.diag([q, 1.0]), np.array([[1.0]]))
+        k = (bm.T @ pm)[0]
+        assert (kp, kd) == pytest.approx((k[0], k[1]), rel=1e-9)
         assert kp == pytest.approx(math.sqrt(s * s + q) - s, rel=1e-9)
         a = np.array([[0, 1], [-(s + kp) / inertia, -(c + kd) / inertia]])
         assert np.all(np.linalg.eigvals(a).real < 0)

@@ -103,7 +103,7 @@ def lqr_torque(params, frame):
     return -params[CP_LQR_KP] * e - params[CP_LQR_KD] * frame[FRAME_VELOCITY]
 
 
-@jit(inline="always")
+@jit
 def brake_law_step(law, params, state, frame, map_voltage, map_yield, out):
     """One control sample of brake law ``law``: fills ``out`` (voltage, commanded torque, ...).
 
@@ -176,17 +176,14 @@ def brake_law_step(law, params, state, frame, map_voltage, map_yield, out):
 def lqr_gains(stiffness: float, damping: float, inertia: float, angle_weight: float, speed_weight: float) -> tuple[float, float]:
     """(k_p, k_d) of the LQR on the linearised joint I ë = −S e − c ė + u.
 
-    Cost ∫ (q_θ e² + q_ω ė² + u²) dt (u in N m); solved by the continuous algebraic Riccati equation.
+    Cost ∫ (q_θ e² + q_ω ė² + u²) dt (u in N m). For this two-state plant the algebraic Riccati
+    equation has the closed-form solution k_p = sqrt(S² + q_θ) − S and
+    k_d = sqrt(c² + 2 I k_p + q_ω) − c (the tests check it against scipy's Riccati solver); it is
+    evaluated once per run, so a sweep does not pay for a general solver.
     """
-    from scipy.linalg import solve_continuous_are
-
-    a = np.array([[0.0, 1.0], [-stiffness / inertia, -damping / inertia]])
-    b = np.array([[0.0], [1.0 / inertia]])
-    q = np.diag([angle_weight, speed_weight])
-    r = np.array([[1.0]])
-    p = solve_continuous_are(a, b, q, r)
-    k = (b.T @ p) / r[0, 0]
-    return float(k[0, 0]), float(k[0, 1])
+    kp = math.sqrt(stiffness * stiffness + angle_weight) - stiffness
+    kd = math.sqrt(damping * damping + 2.0 * inertia * kp + speed_weight) - damping
+    return kp, kd
 
 
 def law_parameters(rig: Rig, area_slope_flexor: float, area_slope_extensor: float) -> np.ndarray:

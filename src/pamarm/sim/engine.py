@@ -150,7 +150,7 @@ class Setup:
         status, rows, steps = K.simulate_kernel(
             K.plant_tuple(self.plant), self.packed_table, self.map_voltage, self.map_yield, LAW_IDS[self.law], self.law_params,
             cs, self.noise(), self.n_periods, self.steps_per_period, self.delay_periods, self.p_initial,
-            self.p_target, out, self.driver, np.zeros(DS_SIZE),
+            self.p_target, out, K.plant_tuple(self.driver), np.zeros(DS_SIZE),
         )
         return int(status), int(rows), int(steps), out
 

@@ -209,10 +209,15 @@ class SweepSpec:
         return tuple(_kind(_field_meta(k)) for k in self.keys)
 
     def describe(self) -> dict:
-        """Everything that determines the table (and nothing that does not, like worker counts)."""
+        """Everything that determines the table (and nothing that does not, like worker counts).
+
+        Computed once per spec (hashing every case is O(cases) and every chunk needs it)."""
+        cached = self.__dict__.get("_described")
+        if cached is not None and cached[0] == (id(self.cases), len(self.cases), self.chunk_size, self.series, self.series_every):
+            return dict(cached[1])
         from pamarm.io.config import rig_to_toml
 
-        return {
+        described = {
             "pamarm_version": pamarm.__version__,
             "rig_sha256": hashlib.sha256(rig_to_toml(self.rig).encode()).hexdigest(),
             "keys": list(self.keys),
@@ -223,6 +228,8 @@ class SweepSpec:
             "series": list(self.series),
             "series_every": self.series_every,
         }
+        self.__dict__["_described"] = ((id(self.cases), len(self.cases), self.chunk_size, self.series, self.series_every), described)
+        return dict(described)
 
     def fingerprint(self) -> str:
         return hashlib.sha256(json.dumps(self.describe(), sort_keys=True).encode()).hexdigest()
