@@ -114,8 +114,8 @@ def test_cli_compare_user_errors_are_one_line(tmp_path, capsys):
     assert not (tmp_path / "o" / "runs.csv").exists()
 
 
-def test_cli_compare_writes_parquet_when_pyarrow_is_installed(tmp_path):
-    pq = pytest.importorskip("pyarrow.parquet")
+def test_cli_compare_writes_parquet(tmp_path):
+    import pyarrow.parquet as pq
     p = tmp_path / "s.toml"
     p.write_text(SCENARIOS)
     out = tmp_path / "cmp"

@@ -8,7 +8,7 @@ import pytest
 
 from pamarm.cli import main
 
-distributed = pytest.importorskip("dask.distributed")
+import dask.distributed as distributed  # noqa: E402  (a test dependency: a missing one must fail, not skip)
 
 from test_sweep import same_table  # noqa: E402
 

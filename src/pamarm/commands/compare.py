@@ -22,7 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--no-sweep", action="store_true", help="run each law at the rig's setting only")
     p.add_argument("--out", metavar="DIR",
                    help="write runs.csv, summary.csv, comparison.md, comparison.json, pareto.png, responses.png, driver.png "
-                        "(and runs.parquet when pyarrow is installed)")
+                        "and runs.parquet")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     p.add_argument("--no-plot", action="store_true", help="with --out, skip the figures")
     p.set_defaults(func=run)
@@ -105,13 +105,11 @@ def run(args) -> int:
 
 
 def _parquet(path, header, rows) -> None:
-    """Write the runs as Parquet if pyarrow is available (an optional extra)."""
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
-        return
+    """Write the runs as Parquet (pyarrow is a dependency)."""
     import io
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
     from pamarm.io.output import atomic_write_bytes
 
