@@ -4,7 +4,6 @@ same table as the local run."""
 import json
 
 import pyarrow.parquet as pq
-import pytest
 
 from pamarm.cli import main
 

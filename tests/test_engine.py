@@ -6,8 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from pamarm.sim.engine import Status, simulate
-from pamarm.sim import signals as S
+from pamarm.sim.engine import simulate
 
 DEG = math.pi / 180
 

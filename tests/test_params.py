@@ -30,7 +30,6 @@ def test_builtin_rig_loads_and_round_trips(rig):
     ],
 )
 def test_bad_values_name_key_value_unit_and_range(rig, section, key, value, pattern):
-    import tomli_w
     from pamarm.params import rig_from_dict
 
     with pytest.raises(ParameterError, match=pattern):

@@ -6,18 +6,14 @@ import io
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from pamarm._files import atomic_output
 from pamarm.io.config import rig_hash, rig_to_toml
 from pamarm.params import PamarmError
 from pamarm.sim import signals as S
-
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
 
 
 class OutputError(PamarmError, OSError):
@@ -25,23 +21,9 @@ class OutputError(PamarmError, OSError):
 
 
 def atomic_write_bytes(path: Path, payload: bytes) -> None:
-    """Write ``payload`` to ``path`` via a temporary file in the same folder and a rename, so that a
-    crash leaves either the old file or the new one, never half of one."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual permissions
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(payload)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    """Write ``payload`` to ``path`` atomically (see :func:`atomic_output`)."""
+    with atomic_output(path) as tmp:
+        tmp.write_bytes(payload)
 
 
 def atomic_write_text(path: Path, text: str) -> None:

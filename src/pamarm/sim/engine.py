@@ -182,7 +182,15 @@ def simulate(rig: Rig, *, law: str | None = None, throw: bool = True) -> Simulat
     start = _time.perf_counter()
     status, rows, steps, data = setup.run_kernel()
     elapsed = _time.perf_counter() - start
-    data = data[:rows]
+    return finish_run(rig, setup, status, data[:rows], stats={"steps": steps, "control_samples": rows,
+                                                               "kernel_seconds": elapsed}, throw=throw)
+
+
+def finish_run(rig: Rig, setup: Setup, status: int, data: np.ndarray, *, stats: dict, provenance: dict | None = None,
+               message: str | None = None, throw: bool = True) -> SimulationResult:
+    """The :class:`SimulationResult` of a run of either integrator: metrics, status, provenance;
+    raises :class:`SimulationError` for a failed run when ``throw``."""
+    rows = data.shape[0]
     st = Status(status)
     metrics = result_metrics(rig, data) if rows > 1 else {k: float("nan") for k in M.METRIC_KEYS}
     result = SimulationResult(
@@ -190,14 +198,16 @@ def simulate(rig: Rig, *, law: str | None = None, throw: bool = True) -> Simulat
         names=S.NAMES,
         units=S.UNITS,
         status=st.name.lower(),
-        message=st.message,
+        message=message or st.message,
         metrics=metrics,
         rig=rig,
         law=setup.law,
-        stats={"steps": steps, "control_samples": rows, "kernel_seconds": elapsed},
+        stats=stats,
         provenance={"package": "pamarm", "version": pamarm.__version__, "law": setup.law,
-                    "pressures_initial_pa": setup.p_initial.tolist(), "pressures_target_pa": setup.p_target.tolist()},
+                    "pressures_initial_pa": setup.p_initial.tolist(), "pressures_target_pa": setup.p_target.tolist(),
+                    **(provenance or {})},
     )
     if st is not Status.OK and throw:
-        raise SimulationError(f"simulation stopped at t = {data[-1, S.SIG_TIME] if rows else 0.0:.4f} s: {st.message}", result)
+        raise SimulationError(f"simulation stopped at t = {data[-1, S.SIG_TIME] if rows else 0.0:.4f} s: "
+                              f"{result.message}", result)
     return result

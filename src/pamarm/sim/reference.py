@@ -31,7 +31,6 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.sparse import csc_matrix
 
-import pamarm
 from pamarm import metrics as M
 from pamarm.control.laws import CS_SIZE, LAW_IDS, OUT_ACTIVE, OUT_ELASTIC, OUT_KINETIC, OUT_SIZE, OUT_TORQUE
 from pamarm.control.laws import OUT_VOLTAGE
@@ -262,7 +261,7 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
             f"brake.driver = {rig.brake.driver!r} is not modelled by the reference solver; allowed with "
             f"sim.integrator = reference: voltage"
         )
-    from pamarm.sim.engine import Setup, SimulationError, Status, result_metrics
+    from pamarm.sim.engine import Setup, finish_run
 
     if method not in METHODS:
         raise PamarmError(f"reference method = {method!r} is not one of {', '.join(METHODS)}")
@@ -411,30 +410,13 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
             break
     elapsed = _time.perf_counter() - start
 
-    data = out[:rows]
-    st = Status(status)
-    metrics = result_metrics(rig, data) if rows > 1 else {key: float("nan") for key in M.METRIC_KEYS}
-    result = SimulationResult(
-        data=data,
-        names=S.NAMES,
-        units=S.UNITS,
-        status=st.name.lower(),
-        message=message or st.message,
-        metrics=metrics,
-        rig=rig,
-        law=setup.law,
+    return finish_run(
+        rig, setup, status, out[:rows], message=message, throw=throw,
         stats={"steps": solver_steps, "control_samples": rows, "solver_steps": solver_steps, "restarts": restarts,
                "mode_switches": switches, "impacts": impacts, "rhs_evaluations": plant.evaluations,
                "kernel_seconds": elapsed},
-        provenance={"package": "pamarm", "version": pamarm.__version__, "law": setup.law,
-                    "integrator": "reference", "method": method, "rtol": rtol,
-                    "atol": atol_v.tolist(),
-                    "pressures_initial_pa": setup.p_initial.tolist(), "pressures_target_pa": setup.p_target.tolist()},
+        provenance={"integrator": "reference", "method": method, "rtol": rtol, "atol": atol_v.tolist()},
     )
-    if st is not Status.OK and throw:
-        raise SimulationError(f"simulation stopped at t = {data[-1, S.SIG_TIME] if rows else 0.0:.4f} s: "
-                              f"{result.message}", result)
-    return result
 
 
 #: Metrics compared between the two integrators. ``energy_residual_ratio`` is left out: it measures

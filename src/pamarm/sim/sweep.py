@@ -35,6 +35,7 @@ import numpy as np
 
 import pamarm
 from pamarm import metrics as M
+from pamarm._files import atomic_output
 from pamarm.params import SECTIONS, ParameterError, PamarmError, Rig, coerce_override, rig_from_dict
 from pamarm.sim import signals as S
 
@@ -419,18 +420,8 @@ def parts_dir(out: Path) -> Path:
 def _atomic_parquet(table, path: Path) -> None:
     import pyarrow.parquet as pq
 
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_output(path) as tmp:
         pq.write_table(table, tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def _chunk_path(parts: Path, i: int) -> Path:
@@ -485,23 +476,12 @@ def _assemble(spec: SweepSpec, out: Path, parts: Path) -> dict:
 
     schema = _schema(spec)
     counts: dict[str, int] = {}
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    try:
-        with pq.ParquetWriter(tmp, schema) as writer:
-            for i in range(spec.n_chunks):
-                t = pq.read_table(_chunk_path(parts, i)).replace_schema_metadata(schema.metadata)
-                for s in t.column("status").to_pylist():
-                    counts[s] = counts.get(s, 0) + 1
-                writer.write_table(t)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_output(out) as tmp, pq.ParquetWriter(tmp, schema) as writer:
+        for i in range(spec.n_chunks):
+            t = pq.read_table(_chunk_path(parts, i)).replace_schema_metadata(schema.metadata)
+            for s in t.column("status").to_pylist():
+                counts[s] = counts.get(s, 0) + 1
+            writer.write_table(t)
     shutil.rmtree(parts, ignore_errors=True)
     return counts
 
