@@ -31,3 +31,23 @@ def atomic_output(path: str | Path):
         except OSError:
             pass
         raise
+
+
+def read_text_file(path: Path, label: str, kind: str, error: type[Exception], encoding: str = "utf-8") -> str:
+    """The text of a user's file, or ``error`` with one line naming ``label`` (e.g. ``--rig FILE``)
+    and what is wrong: missing, a directory, unreadable, not UTF-8 text, or binary (NUL bytes)."""
+    try:
+        raw = Path(path).read_bytes()
+    except IsADirectoryError:
+        raise error(f"{label}: is a directory, expected a {kind}") from None
+    except FileNotFoundError:
+        raise error(f"{label}: no such file") from None
+    except OSError as exc:
+        raise error(f"{label}: cannot be read ({exc.strerror})") from None
+    try:
+        text = raw.decode(encoding)
+    except UnicodeDecodeError as exc:
+        raise error(f"{label}: not a text file (not valid UTF-8 at byte {exc.start})") from None
+    if "\x00" in text:
+        raise error(f"{label}: not a text file (contains NUL bytes)")
+    return text

@@ -470,17 +470,26 @@ def parameter_info() -> list[dict]:
     return rows
 
 
+def field_metadata(key: str, label: str | None = None) -> dict:
+    """The metadata (unit, bounds or choices, doc) of ``section.key``; a :class:`ParameterError`
+    naming ``label`` (default: the key) and the known sections or keys if there is none."""
+    label = key if label is None else label
+    if "." not in key:
+        raise ParameterError(f"{label}: expected section.key, e.g. brake.coil_time_constant")
+    section, name = key.split(".", 1)
+    if section not in SECTIONS:
+        raise ParameterError(f"{label}: unknown section {section!r}; known: {', '.join(SECTIONS)}")
+    fields_ = {f.name: f for f in dataclasses.fields(SECTIONS[section])}
+    if name not in fields_:
+        raise ParameterError(f"{label}: unknown key {key}; known keys of [{section}]: {', '.join(fields_)}")
+    return fields_[name].metadata
+
+
 def coerce_override(key: str, text: str) -> Any:
     """Parse the VALUE of ``--set section.key=VALUE`` into the field's type."""
     if "." not in key:
         raise ParameterError(f"--set {key}={text}: expected section.key=value, e.g. brake.coil_time_constant=0.005")
-    section, name = key.split(".", 1)
-    if section not in SECTIONS:
-        raise ParameterError(f"--set {key}: unknown section {section!r}; known: {', '.join(SECTIONS)}")
-    fields_ = {f.name: f for f in dataclasses.fields(SECTIONS[section])}
-    if name not in fields_:
-        raise ParameterError(f"--set {key}: unknown key {key}; known keys of [{section}]: {', '.join(fields_)}")
-    meta = fields_[name].metadata
+    meta = field_metadata(key, f"--set {key}")
     if "choices" in meta:
         return text
     if meta.get("table"):

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import tomli_w
 
+from pamarm._files import read_text_file
 from pamarm.params import ParameterError, PamarmError, Rig, coerce_override, rig_from_dict
 
 BUILTIN_RIG = "tomori2013"
@@ -29,20 +30,7 @@ def builtin_rig_path(name: str = BUILTIN_RIG) -> Path:
 def read_rig_text(path: str | Path | None) -> tuple[str, str]:
     """(text, source) of a rig file; ``None`` is the built-in rig."""
     p = builtin_rig_path() if path is None else Path(path)
-    try:
-        raw = p.read_bytes()
-    except IsADirectoryError:
-        raise ConfigFileError(f"--rig {p}: is a directory, expected a rig.toml file") from None
-    except FileNotFoundError:
-        raise ConfigFileError(f"--rig {p}: no such file") from None
-    except OSError as exc:
-        raise ConfigFileError(f"--rig {p}: cannot be read ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ConfigFileError(f"--rig {p}: not a text file (not valid UTF-8)") from None
-    if "\x00" in text:
-        raise ConfigFileError(f"--rig {p}: not a text file (contains NUL bytes)")
+    text = read_text_file(p, f"--rig {p}", "rig.toml file", ConfigFileError)
     return text, str(p)
 
 

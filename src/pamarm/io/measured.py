@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pamarm._files import read_text_file
 from pamarm.params import PamarmError
 from pamarm.sim import signals as S
 
@@ -73,21 +74,7 @@ class MeasuredRun:
 
 
 def _read_text(path: Path) -> str:
-    try:
-        raw = path.read_bytes()
-    except IsADirectoryError:
-        raise MeasuredRunError(f"{path}: is a directory, expected a CSV file") from None
-    except FileNotFoundError:
-        raise MeasuredRunError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise MeasuredRunError(f"{path}: cannot be read ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise MeasuredRunError(f"{path}: not a text file (not valid UTF-8 at byte {exc.start})") from None
-    if "\x00" in text:
-        raise MeasuredRunError(f"{path}: not a text file (contains NUL bytes)")
-    return text
+    return read_text_file(path, str(path), "CSV file", MeasuredRunError, encoding="utf-8-sig")
 
 
 def _known_list() -> str:

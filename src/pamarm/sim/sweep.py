@@ -36,7 +36,7 @@ import numpy as np
 import pamarm
 from pamarm import metrics as M
 from pamarm._files import atomic_output
-from pamarm.params import SECTIONS, ParameterError, PamarmError, Rig, coerce_override, rig_from_dict
+from pamarm.params import ParameterError, field_metadata, PamarmError, Rig, coerce_override, rig_from_dict
 from pamarm.sim import signals as S
 
 MAX_CASES = 10_000_000
@@ -54,15 +54,7 @@ class SweepError(PamarmError, RuntimeError):
 
 
 def _field_meta(key: str) -> dict:
-    if "." not in key:
-        raise ParameterError(f"{key}: expected section.key, e.g. brake.coil_time_constant")
-    section, name = key.split(".", 1)
-    if section not in SECTIONS:
-        raise ParameterError(f"{key}: unknown section {section!r}; known: {', '.join(SECTIONS)}")
-    fields_ = {f.name: f for f in dataclasses.fields(SECTIONS[section])}
-    if name not in fields_:
-        raise ParameterError(f"{key}: unknown key; known keys of [{section}]: {', '.join(fields_)}")
-    meta = fields_[name].metadata
+    meta = field_metadata(key)
     if meta.get("table"):
         raise ParameterError(f"{key}: a table parameter cannot be swept (vary its points with --set instead)")
     return meta
