@@ -244,6 +244,19 @@ def test_measured_run_is_overlaid_and_compared(rig, tmp_path):
     assert "RMS angle difference is 8.00 deg" in rep.claims[-1].evidence
 
 
+def test_a_short_measured_run_cannot_confirm_fig10(rig, tmp_path):
+    # an aborted run (e.g. a rig log that ended in the safe state after 0.2 s) agrees with the model
+    # over its span but says nothing about the vibration: "not checked", not "reproduced"
+    thirty = simulate(rig.replace(controller={"dissipation_section": 30 * DEG}))
+    write_result(thirty, tmp_path / "same", plot=False)
+    full = load_measured_run(tmp_path / "same" / "timeseries.csv")
+    keep = full.time <= 0.2
+    short = type(full)(full.time[keep], {k: v[keep] for k, v in full.columns.items()}, "short.csv", {})
+    claim = reproduce(rig, tmp_path / "s", weights=Weights(1, 0), measured=short, sensitivity=False).claims[-1]
+    assert claim.verdict == "not checked"
+    assert "covers only 0.20 s of the 6 s horizon" in claim.evidence
+
+
 def test_sweep_records_a_failed_case_instead_of_stopping(rig):
     # pneumatics far too fast for a 1 ms step: the chamber pressure goes negative and the runs stop
     bad = rig.replace(sim={"dt": 1e-3}, pneumatics={"sonic_conductance": 1e-5})

@@ -172,6 +172,10 @@ def claim_energy(none_run, brake_run, choice_deg) -> Claim:
     )
 
 
+#: Fraction of the horizon a measured run must cover before it can confirm Fig 10.
+MIN_MEASURED_COVERAGE = 0.5
+
+
 def claim_model_vs_measured(measured, brake_run, rig, choice_deg) -> Claim:
     statement = ("The model reproduces the manipulator's measured response (dead time, rise time and motion) "
                  f"with theta_alpha = {choice_deg:g} deg.")
@@ -189,6 +193,12 @@ def claim_model_vs_measured(measured, brake_run, rig, choice_deg) -> Claim:
           f"(measured) against {sm['overshoot_deg']:.2f} deg (model); t90 {_f(mm['t90_s'], '.3f')} against "
           f"{_f(sm['t90_s'], '.3f')} s; J_v {mm['speed_integral_rad']:.3f} against {sm['speed_integral_rad']:.3f} rad")
     verdict = "reproduced" if rms <= 2.0 else ("partly reproduced" if rms <= 5.0 else "not reproduced")
+    horizon = float(brake_run.time[-1])
+    if t_end < MIN_MEASURED_COVERAGE * horizon:
+        # a short (e.g. aborted) run says nothing about the vibration: it cannot reproduce the figure
+        verdict = "not checked" if rms <= 2.0 else "not reproduced"
+        ev += (f"; the measured run covers only {t_end:.2f} s of the {horizon:g} s horizon (at least "
+               f"{100 * MIN_MEASURED_COVERAGE:g} % is needed to judge the response)")
     return Claim("Fig 10", statement, verdict, ev + " (agreement: RMS <= 2 deg reproduced, <= 5 deg partly).")
 
 
