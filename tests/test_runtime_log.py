@@ -43,3 +43,24 @@ def test_rows_reach_the_file_within_100_ms_of_run_time(tmp_path):
     _, rows = on_disk_rows(tmp_path / "run.csv")
     assert len(rows) == 400 and abs(rows[-1][1] - 3.99 * 180 / np.pi) < 1e-4  # theta in degrees at the boundary
     log.close()
+
+
+def test_a_rig_log_is_a_measured_run_that_plot_and_reproduce_read(tmp_path):
+    """What `pamarm run` writes is what `pamarm reproduce --experiment` and `pamarm plot` read."""
+    import subprocess
+    import sys
+
+    from pamarm.io.measured import load_measured_run
+
+    relaxed = ["--set", "safety.frame_timeout=0.5", "--set", "safety.max_deadline_misses=100000",
+               "--set", "safety.command_timeout=5"]
+    p = subprocess.run([sys.executable, "-m", "pamarm.cli", "run", "--backend", "sim:lockstep", "--duration", "0.5",
+                        "--log", str(tmp_path / "log"), "--json", *relaxed], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    run = load_measured_run(tmp_path / "log" / "run.csv")
+    assert run.time[0] == 0.0 and run.time[-1] == np.float64(0.5)
+    assert run.metadata.get("backend") == "sim:lockstep"
+    q = subprocess.run([sys.executable, "-m", "pamarm.cli", "plot", str(tmp_path / "log" / "run.csv"), "--out",
+                        str(tmp_path / "panels.png")], capture_output=True, text=True, timeout=120)
+    assert q.returncode == 0, q.stderr
+    assert (tmp_path / "panels.png").stat().st_size > 10_000
