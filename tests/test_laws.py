@@ -48,10 +48,16 @@ def test_torque_is_energy_over_section(rig):
 def test_remaining_angle_denominator_and_spring_options(rig):
     c, r = _controller(rig, denominator="remaining")
     theta = r.task.target - 0.05
-    c.step(frame(theta, 2.0))
-    assert c.output[OUT_TORQUE] == pytest.approx(min(0.5 * r.inertia * 4.0 / 0.05 + 0.0, r.brake.max_torque), rel=1e-3) or True
-    wk = 0.5 * r.inertia * 4.0
-    assert c.output[OUT_TORQUE] >= wk / 0.05 * (1 - 1e-9) or c.output[OUT_TORQUE] == r.brake.max_torque
+    load_force = r.gravity_moment * math.sin(theta) / r.arm.pulley_radius
+    c.step(frame(theta, 1.0, load_force + 5.0, 0.0))  # small F_e: the torque stays below T_max
+    wk = 0.5 * r.inertia * 1.0
+    we = 25.0 / (2 * c.params[8] * 2e5)
+    assert c.output[OUT_KINETIC] == pytest.approx(wk) and c.output[OUT_ELASTIC] == pytest.approx(we)
+    assert c.output[OUT_TORQUE] == pytest.approx((wk + we) / 0.05)  # D = theta_d - theta, not theta_alpha
+    assert c.output[OUT_TORQUE] < r.brake.max_torque
+    c.step(frame(r.task.target - 1e-4, 1.0, load_force + 5.0, 0.0))  # D floored at delta near the target
+    energy = c.output[OUT_KINETIC] + c.output[OUT_ELASTIC]
+    assert c.output[OUT_TORQUE] == pytest.approx(min(energy / r.controller.remaining_floor, r.brake.max_torque))
     s, _ = _controller(rig, spring="sum")
     lf = r.gravity_moment * math.sin(theta) / r.arm.pulley_radius
     s.step(frame(theta, 0.0, lf + 30.0, 0.0))

@@ -91,3 +91,16 @@ def test_every_parameter_is_documented_in_the_rig_readme():
     readme = (builtin_rig_path().parent / "README.md").read_text()
     for row in parameter_info():
         assert f"`{row['key']}`" in readme, row["key"]
+
+
+def test_task_must_be_an_upward_step_of_whole_control_samples(rig):
+    with pytest.raises(ParameterError, match=r"task.target = 30 deg must be above task.initial_angle = 60 deg"):
+        rig.replace(task={"target": math.radians(30), "initial_angle": math.radians(60)},
+                    controller={"dissipation_section": math.radians(10)})
+    with pytest.raises(ParameterError, match=r"sim.duration = 0.0004 s must be a whole multiple \(at least 1\)"):
+        rig.replace(sim={"duration": 0.0004})
+    with pytest.raises(ParameterError, match=r"sim.duration = 1.2345 s must be a whole multiple"):
+        rig.replace(sim={"duration": 1.2345})
+    with pytest.raises(ParameterError, match=r"pneumatics.valve_dead_time = 0.0305 s must be a whole multiple"):
+        rig.replace(pneumatics={"valve_dead_time": 0.0305})
+    assert rig.replace(sim={"duration": 1.234}).sim.duration == 1.234

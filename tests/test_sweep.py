@@ -205,3 +205,19 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_chunks(tmp_path):
     assert err.strip().splitlines()[-1].endswith("run the same command again to resume")
     assert "Traceback" not in err and not out.exists()
     assert len(list(parts.glob("chunk-*.parquet"))) >= 2
+
+
+def test_the_rigs_integrator_runs_every_case(tmp_path, capsys):
+    """sim.integrator = reference is honoured per case (and its refusal of the current driver is a
+    recorded invalid case), not silently replaced by the fixed-step kernel."""
+    out = tmp_path / "r.parquet"
+    code = main(["sweep", "--duration", "0.05", "--set", "sim.integrator=reference", "--set", "sim.reference_rtol=1e-6",
+                 "--param", "brake.driver=voltage,current", "--out", str(out), "--workers", "1", "--json"])
+    assert code == 0
+    rows = _table(out).to_pylist()
+    assert rows[1]["status"] == "invalid" and "not modelled by the reference solver" in rows[1]["message"]
+    ref = simulate(load_rig(overrides=["sim.duration=0.05", "sim.integrator=reference", "sim.reference_rtol=1e-6"]))
+    fixed = simulate(load_rig(overrides=["sim.duration=0.05"]))
+    assert rows[0]["status"] == "ok"
+    assert rows[0]["difference_area_rad_s"] == ref.metrics["difference_area_rad_s"]
+    assert rows[0]["difference_area_rad_s"] != fixed.metrics["difference_area_rad_s"]

@@ -174,10 +174,9 @@ def with_setting(rig: Rig, law: str, settings: dict[str, float]) -> Rig:
 # running -----------------------------------------------------------------------------------------
 def run_case(rig: Rig, law: str, keep: bool = False) -> dict:
     """Run one case; returns the raw metrics, ``status`` and (with ``keep``) the data array."""
-    from pamarm.sim.engine import Setup, Status, result_metrics
+    from pamarm.sim.engine import Status, result_metrics, run_data
 
-    setup = Setup(rig, law)
-    status, rows, _steps, data = setup.run_kernel()
+    status, rows, _steps, data = run_data(rig, law)
     data = data[:rows]
     out: dict = {"status": Status(status).name.lower()}
     if status == 0 and rows > 1:

@@ -210,7 +210,9 @@ def law_parameters(rig: Rig, area_slope_flexor: float, area_slope_extensor: floa
     p[CP_CONSTANT_WINDOW] = 0.0 if c.constant_window == "always" else 1.0
     p[CP_SKYHOOK] = c.skyhook_damping
     p[CP_BANGBANG_TORQUE] = c.bangbang_torque
-    kp, kd = lqr_gains(t.stiffness, rig.arm.joint_damping, p[CP_INERTIA], c.lqr_angle_weight, c.lqr_speed_weight)
+    # the linearised joint about theta_d: the muscles' stiffness S_d plus gravity's, (M2 g l'G + m_L g l) cos(theta_d)
+    joint_stiffness = t.stiffness + rig.gravity_moment * math.cos(t.target)
+    kp, kd = lqr_gains(joint_stiffness, rig.arm.joint_damping, p[CP_INERTIA], c.lqr_angle_weight, c.lqr_speed_weight)
     p[CP_LQR_KP] = kp
     p[CP_LQR_KD] = kd
     p[CP_CLIPPED_MODE] = 0.0 if c.clipped_mode == "continuous" else 1.0

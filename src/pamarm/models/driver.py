@@ -20,6 +20,7 @@ The drivers are pure compiled functions of a flat parameter vector ``dp`` and a 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -73,6 +74,7 @@ def driver_vector(brake: BrakeParams, dt: float) -> np.ndarray:
     return dp
 
 
+@functools.lru_cache(maxsize=64)
 def nominal_time_constant(brake: BrakeParams) -> float:
     """Small-signal time constant of the drive [s]: τ_c for the voltage drive; for the current
     driver the 63 % time of a small (5 %) command step, simulated finely (about L/(R + K_p) while

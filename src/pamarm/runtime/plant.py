@@ -41,7 +41,7 @@ STATE_SIZE = 7
 
 
 @jit
-def advance(pp, table, state, valve_in1, valve_in2, yield_cmd, n_sub, decay_valve, decay_coil, dp, ds):
+def advance(pp, table, state, valve_in1, valve_in2, yield_cmd, n_sub, decay_valve, dp, ds):
     """Step the plant ``n_sub`` kernel steps with held inputs (absolute valve pressures, yield
     torque command), exactly as :func:`pamarm.sim.kernel.simulate_kernel` does within a period.
     ``dp``, ``ds``: the brake driver's parameters and mutable state (:mod:`pamarm.models.driver`)."""
@@ -50,7 +50,7 @@ def advance(pp, table, state, valve_in1, valve_in2, yield_cmd, n_sub, decay_valv
     for _ in range(n_sub):
         (theta, omega, p1, p2, pv1, pv2, yield_torque, _f1, _f2, _tm, _tb, _td, _tg,
          _ts) = K.plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in1, valve_in2,
-                             yield_cmd, decay_valve, decay_coil, dp, ds)
+                             yield_cmd, decay_valve, dp, ds)
     state[ST_THETA], state[ST_OMEGA], state[ST_P1], state[ST_P2] = theta, omega, p1, p2
     state[ST_PV1], state[ST_PV2], state[ST_YIELD] = pv1, pv2, yield_torque
 
@@ -210,7 +210,6 @@ class RealtimePlant:
         self.patm = rig.pneumatics.atmospheric_pressure
         self.pmax = rig.pneumatics.max_pressure
         self.decay_valve = math.exp(-rig.sim.dt / rig.pneumatics.valve_time_constant)
-        self.decay_coil = math.exp(-rig.sim.dt / rig.brake.coil_time_constant)
         self.map_voltage, self.map_yield = setup.map_voltage, setup.map_yield
         self.late_commands = 0
         self.safe_entered = None
@@ -218,8 +217,8 @@ class RealtimePlant:
         warm = np.zeros(STATE_SIZE)
         warm[ST_P1] = warm[ST_P2] = warm[ST_PV1] = warm[ST_PV2] = self.patm
         sense(self.pp, self.table, warm, np.zeros(FRAME_SIZE), np.zeros((0, 5)), 0)
-        advance(self.pp, self.table, warm, self.patm, self.patm, 0.0, 1, self.decay_valve, self.decay_coil,
-                self.driver, np.zeros(DS_SIZE))
+        advance(self.pp, self.table, warm, self.patm, self.patm, 0.0, 1, self.decay_valve, self.driver,
+                np.zeros(DS_SIZE))
         interp_map(0.0, self.map_voltage, self.map_yield)
 
     # -- one connection ------------------------------------------------------------------------------
@@ -342,7 +341,7 @@ class RealtimePlant:
             valve_in2 = self.patm + min(max(ring[late, 1], 0.0), self.pmax)
             yield_cmd = interp_map(held[2], self.map_voltage, self.map_yield)
             advance(self.pp, self.table, state, valve_in1, valve_in2, yield_cmd, self.n_sub, self.decay_valve,
-                    self.decay_coil, self.driver, driver_state)
+                    self.driver, driver_state)
             k += 1
 
     def _enter_safe(self, reason: str, held) -> None:

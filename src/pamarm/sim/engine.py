@@ -166,6 +166,15 @@ def result_metrics(rig: Rig, data: np.ndarray) -> dict[str, float]:
     return out
 
 
+def run_data(rig: Rig, law: str | None = None, out: np.ndarray | None = None) -> tuple[int, int, int, np.ndarray]:
+    """(status, rows, steps, data) of a run by the rig's integrator, without building a result:
+    the fixed-step kernel into ``out`` (reused by sweeps), or the reference solver."""
+    if rig.sim.integrator == "reference":
+        r = simulate(rig, law=law, throw=False)
+        return int(Status[r.status.upper()]), len(r), int(r.stats["steps"]), r.data
+    return Setup(rig, law).run_kernel(out)
+
+
 def simulate(rig: Rig, *, law: str | None = None, throw: bool = True) -> SimulationResult:
     """Simulate the step task of ``rig`` with brake law ``law`` (default: ``rig.controller.law``).
 

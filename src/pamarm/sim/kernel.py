@@ -75,13 +75,12 @@ def muscle_pair(pp, table, theta, p_flexor, p_extensor):
 
 @jit(inline="always")
 def plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in1, valve_in2, yield_cmd,
-               decay_valve, decay_coil, dp, ds):
+               decay_valve, dp, ds):
     """Advance the plant by one step with held inputs. Returns the new state and the torques used.
 
     valve_in*: absolute pressures at the valve inputs (delayed, clipped commands); yield_cmd: the
     yield torque the coil is driven towards [N m]; dp, ds: the brake driver's parameters and its
-    state, advanced in place (:mod:`pamarm.models.driver`; the voltage drive's lag is in dp, so
-    ``decay_coil`` is unused).
+    state, advanced in place (:mod:`pamarm.models.driver`; the voltage drive's coil lag is in dp).
     """
     dt = pp[PP_DT]
     inertia = pp[PP_INERTIA]
@@ -129,7 +128,6 @@ def simulate_kernel(pp, table, map_voltage, map_yield, law, cp, cs, noise, n_per
     gm = pp[PP_GRAVITY_MOMENT]
     inertia = pp[PP_INERTIA]
     decay_valve = math.exp(-dt / pp[PP_TAU_V])
-    decay_coil = math.exp(-dt / pp[PP_TAU_C])
     vel_mode = int(pp[PP_VEL_MODE])
 
     theta = pp[PP_THETA0]
@@ -181,7 +179,7 @@ def simulate_kernel(pp, table, map_voltage, map_yield, law, cp, cs, noise, n_per
         for j in range(n_sub):
             (theta_n, omega_n, p1_n, p2_n, pv1_n, pv2_n, yield_n, f1, f2, tau_m, tau_b, tau_d, tau_g,
              tau_s) = plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in1, valve_in2,
-                                 yield_cmd, decay_valve, decay_coil, dp, ds)
+                                 yield_cmd, decay_valve, dp, ds)
             if j == 0:
                 kinetic = 0.5 * inertia * omega * omega
                 potential = potential_energy(theta, gm)

@@ -292,7 +292,7 @@ def case_rig(rig: Rig, changes: dict) -> Rig:
 
 def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[str] = (), series_every: int = 10) -> dict:
     """One case: metrics, status and message (never raises for a bad case)."""
-    from pamarm.sim.engine import Setup, Status, result_metrics
+    from pamarm.sim.engine import Status, result_metrics, run_data
 
     row: dict[str, Any] = {k: math.nan for k in M.METRIC_KEYS}
     row.update(status="ok", message="", steps=0)
@@ -300,12 +300,11 @@ def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[s
         row[f"series_{name}"] = None
     try:
         this_rig = case_rig(rig, _changes(keys, values))
-        setup = Setup(this_rig)
-        shape = (setup.n_periods + 1, S.N_SIGNALS)
+        shape = (int(round(this_rig.sim.duration / this_rig.controller.sample_period)) + 1, S.N_SIGNALS)
         buf = getattr(_local, "buffer", None)
         if buf is None or buf.shape != shape:
             buf = _local.buffer = np.empty(shape)  # one buffer per worker thread: memory flat in cases
-        status, rows, steps, data = setup.run_kernel(buf)
+        status, rows, steps, data = run_data(this_rig, out=buf)
         st = Status(status)
         row["steps"] = steps
         if st is Status.OK:
