@@ -7,7 +7,7 @@ import pytest
 
 from pamarm.params import ParameterError
 from pamarm.runtime.daq import DaqBackend, load_channel_map, open_daq_backend
-from pamarm.runtime.interface import RigError
+from pamarm.runtime.interface import Command, RigError
 from pamarm.runtime.loop import run_loop
 
 MAP = """
@@ -108,4 +108,7 @@ def test_software_timed_loop_scales_inputs_and_outputs(rig, map_file):
     assert row[7] == pytest.approx(200.0)  # force
     # the valve command in volts is the commanded pressure over the gain
     assert card.written[0][0] == pytest.approx(row[5] / 50000.0)
-    assert len(card.written) == 6
+    # six commands, then the safe state: a card holds its outputs, so a normal end leaves it safe too
+    assert len(card.written) == 7
+    last = report.data[-1]
+    assert card.written[-1] == pytest.approx(backend._volts(Command(last[5], last[6], r.safety.safe_brake_command)))

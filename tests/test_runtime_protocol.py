@@ -70,3 +70,32 @@ def test_a_false_sync_in_garbage_does_not_swallow_the_next_frame():
     for junk in (P.SYNC, P.SYNC + b"\xa5", b"\x00" + P.SYNC + b"\x01\x10\xff\xff\xff\xff\xff"):
         msgs = P.FrameParser().feed(junk + good)
         assert [(m.type, m.seq, m.crc_ok) for m in msgs] == [(P.SENSOR, 3604480, True)], junk
+
+
+def test_a_babbling_rig_cannot_hold_the_loop_past_its_deadline():
+    """Garbage bytes or a stream of non-sensor frames that never stops: read() still returns (None)
+    at its deadline, so the watchdog can trip instead of the loop hanging."""
+    import time
+
+    from pamarm.runtime import protocol as P
+    from pamarm.runtime.backends import FramedBackend
+
+    class Babble(FramedBackend):
+        name = "babble"
+
+        def __init__(self, payload):
+            super().__init__()
+            self.payload = payload
+
+        def _send(self, data):
+            pass
+
+        def _recv(self, timeout):
+            time.sleep(1e-4)
+            return self.payload
+
+    for payload in (b"\x00" * 16, P.hello_ack(0, 1e-3, 0)):
+        backend = Babble(payload)
+        start = time.monotonic()
+        assert backend.read(start + 0.01) is None
+        assert time.monotonic() - start < 0.5

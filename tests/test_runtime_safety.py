@@ -49,8 +49,8 @@ def test_time_must_advance(rig):
 def test_frozen_readings_trip_after_the_configured_run(rig):
     w = Watchdog(rig.replace(safety={"frozen_frames": 3}), 1e-3, True)
     results = [w.check(frame(k), k) for k in range(5)]
-    assert results[:3] == [None, None, None]
-    assert "frozen sensor values" in results[3]
+    assert results[:2] == [None, None]
+    assert "identical readings in 3 frames in a row" in results[2]  # the third identical frame trips
     off = Watchdog(rig, 1e-3, True)  # the built-in rig has the check off
     assert all(off.check(frame(k), k) is None for k in range(50))
 

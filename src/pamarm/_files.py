@@ -7,6 +7,13 @@ import os
 import tempfile
 from pathlib import Path
 
+from pamarm.params import PamarmError
+
+
+class OutputError(PamarmError, OSError):
+    """An output directory or file cannot be written."""
+
+
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -17,7 +24,10 @@ def atomic_output(path: str | Path):
     without an exception the file is flushed to disk and renamed over ``path``, otherwise it is
     removed. A crash therefore leaves either the old file or the new one, never half of one."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
     try:
         os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual permissions
         os.close(fd)
@@ -25,11 +35,13 @@ def atomic_output(path: str | Path):
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(exc, OSError) and not isinstance(exc, PamarmError):  # a user's path: one clear line
+            raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
         raise
 
 

@@ -384,6 +384,11 @@ class Rig:
                     f"task.{name} = {v / DEG:g} deg is outside the movable range "
                     f"[{a.angle_min / DEG:g}, {a.angle_max / DEG:g}] deg"
                 )
+        if self.safety.max_brake_command > self.brake.max_voltage + 1e-12:
+            raise ParameterError(
+                f"safety.max_brake_command = {self.safety.max_brake_command:g} V is outside the allowed range "
+                f"[0, brake.max_voltage = {self.brake.max_voltage:g}] V"
+            )
         if t.target <= t.initial_angle:
             raise ParameterError(
                 f"task.target = {t.target / DEG:g} deg must be above task.initial_angle = {t.initial_angle / DEG:g} deg: "

@@ -64,7 +64,8 @@ def run(args) -> int:
     laws = parse_laws(args.laws)
     scenarios = C.load_scenarios(args.scenarios) if args.scenarios else None
     if args.out:
-        out = prepare_dir(args.out)
+        out = prepare_dir(args.out, ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png",
+                                     "responses.png", "driver.png", "runs.parquet"))
     result = C.compare(rig, scenarios, laws, sweep=not args.no_sweep, progress=progress_printer("compare"))
     table = C.markdown_table(result)
     notes = result.findings()

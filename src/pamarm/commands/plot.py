@@ -56,6 +56,8 @@ def run(args) -> int:
     out = Path(args.out) if args.out else default_out
     if not out.parent.is_dir():
         raise OutputError(f"--out {out}: the folder {out.parent} does not exist")
+    if out.exists() and not out.is_file():
+        raise OutputError(f"--out {out}: exists and is not a file (give the PNG's file name)")
     title = f"{src}" + (f" ({law} law)" if law else "")
     atomic_write_bytes(out, figure_png(panels_figure(run_, title=title, target_rad=target, section_rad=section)))
     sys.stdout.write(f"{out}\n")

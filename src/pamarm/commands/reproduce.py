@@ -47,14 +47,14 @@ def _rig(args):
 def run(args) -> int:
     from pamarm.io.measured import load_measured_run
     from pamarm.io.output import prepare_dir
-    from pamarm.study.reproduce import reproduce, selected_summary
+    from pamarm.study.reproduce import FILES, reproduce, selected_summary
     from pamarm.study.selection import SelectionError, parse_weights
 
     # every user input is checked before any work starts
     weights = parse_weights(args.weights)
     rig = _rig(args)
     measured = load_measured_run(args.experiment) if args.experiment else None
-    prepare_dir(args.out)
+    prepare_dir(args.out, FILES)
 
     def progress(msg: str) -> None:
         if not args.quiet:

@@ -27,9 +27,22 @@ def add_parser(sub) -> None:
     p.add_argument("--realtime", action="store_true",
                    help="request real-time (SCHED_FIFO) scheduling (Linux, needs CAP_SYS_NICE); if refused, say so")
     p.add_argument("--connections", type=int, default=1, metavar="N", help="serve N connections, then exit (default 1)")
-    p.add_argument("--wait", type=float, default=60.0, metavar="S",
+    p.add_argument("--wait", type=_positive, default=60.0, metavar="S",
                    help="give up if no host says HELLO within S seconds (default 60)")
     p.set_defaults(func=run, controller=None, theta_alpha=None)
+
+
+def _positive(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text!r}")
+    return v
 
 
 def run(args) -> int:

@@ -46,7 +46,7 @@ def rig_for_run(args):
 
 def run(args) -> int:
     from pamarm.io.config import rig_hash, rig_to_toml
-    from pamarm.io.output import atomic_write_text, json_safe, prepare_dir
+    from pamarm.io.output import OutputError, atomic_write_text, json_safe, prepare_dir
     from pamarm.params import ParameterError
     from pamarm.runtime.backends import open_backend
     from pamarm.runtime.log import RunLog
@@ -68,6 +68,7 @@ def run(args) -> int:
     command = ["pamarm", *sys.argv[1:]]
     period = rig.controller.sample_period
     log = None
+    log_failed = False
     try:
         backend.open(period, rig.safety.command_timeout)
     except BaseException:  # a refused handshake or Ctrl-C: release the transport and the rig process
@@ -84,16 +85,23 @@ def run(args) -> int:
     finally:
         backend.close()
         if log is not None:
-            log.close()
+            try:
+                log.close()
+            except OutputError as exc:  # the rig is already safe and stopped; the summary still follows
+                sys.stderr.write(f"pamarm: error: {exc}\n")
+                log_failed = True
     if progress is not None:
         sys.stderr.write("\n")
     s = report.summary(rig)
     s.update({"backend": backend.name, "rate_hz": 1.0 / period, "law": args.controller or rig.controller.law,
               "realtime": realtime, "rig_sha256": rig_hash(rig), "command": command})
     s = json_safe(s)
-    if log_dir is not None:
-        with open(log_dir / "run.csv", "a", encoding="utf-8") as fh:
-            fh.write(f"# summary: {json.dumps(s)}\n")
+    if log_dir is not None and not log_failed:
+        try:
+            with open(log_dir / "run.csv", "a", encoding="utf-8") as fh:
+                fh.write(f"# summary: {json.dumps(s)}\n")
+        except OSError as exc:
+            raise OutputError(f"--log {log_dir / 'run.csv'}: cannot be written ({exc.strerror or exc})") from None
         atomic_write_text(log_dir / "summary.json", json.dumps(s, indent=2) + "\n")
     if args.json:
         sys.stdout.write(json.dumps(s) + "\n")
@@ -108,4 +116,6 @@ def run(args) -> int:
         )
     if report.interrupted:
         return 130
+    if log_failed:
+        return 2  # the log is incomplete (said on stderr above)
     return 0 if report.safe_state is None else 1

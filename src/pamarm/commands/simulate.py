@@ -19,12 +19,12 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from pamarm.io.output import prepare_dir, summary, write_result
+    from pamarm.io.output import RESULT_FILES, prepare_dir, summary, write_result
     from pamarm.sim.engine import SimulationError, simulate
 
     rig = rig_from_args(args)
     if args.out:
-        prepare_dir(args.out)  # fail on an unwritable --out before spending time
+        prepare_dir(args.out, RESULT_FILES)  # fail on an unwritable --out before spending time
     try:
         result = simulate(rig)
         code = 0

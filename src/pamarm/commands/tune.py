@@ -74,7 +74,7 @@ def run(args) -> int:
     lower = args.lower / scale if args.lower is not None else None
     upper = args.upper / scale if args.upper is not None else None
     if args.out:
-        out = prepare_dir(args.out)
+        out = prepare_dir(args.out, ("tune.json", "landscape.csv", "landscape.png"))
     result = T.tune(rig, scenarios, args.law, args.param, weights=args.weights, points=args.points, lower=lower,
                     upper=upper, progress=progress_printer("tune"))
     doc = json_safe(dict(result.to_dict(), command=["pamarm", *sys.argv[1:]]))

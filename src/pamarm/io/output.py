@@ -10,14 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pamarm._files import atomic_output
+from pamarm._files import OutputError, atomic_output  # noqa: F401 (OutputError: re-exported)
 from pamarm.io.config import rig_hash, rig_to_toml
 from pamarm.params import PamarmError
 from pamarm.sim import signals as S
-
-
-class OutputError(PamarmError, OSError):
-    """An output directory or file cannot be written."""
 
 
 def atomic_write_bytes(path: Path, payload: bytes) -> None:
@@ -30,7 +26,14 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def prepare_dir(path: str | Path) -> Path:
+#: The files :func:`write_result` writes.
+RESULT_FILES = ("timeseries.csv", "metrics.json", "config.toml", "response.png")
+
+
+def prepare_dir(path: str | Path, files=()) -> Path:
+    """Create the output folder ``path`` if needed and check, before anything is written, that it
+    is writable and that none of ``files`` in it is in the way (a folder of that name, say), so that
+    a run cannot fail half-way through writing and leave old and new files mixed."""
     p = Path(path)
     try:
         p.mkdir(parents=True, exist_ok=True)
@@ -38,6 +41,10 @@ def prepare_dir(path: str | Path) -> Path:
         raise OutputError(f"--out {p}: cannot create the directory ({exc.strerror})") from None
     if not os.access(p, os.W_OK):
         raise OutputError(f"--out {p}: the directory is not writable")
+    for name in files:
+        target = p / name
+        if target.exists() and not target.is_file():
+            raise OutputError(f"--out {p}: {name} exists there and is not a file; remove it or choose another --out")
     return p
 
 
@@ -77,7 +84,7 @@ def summary(result, command: list[str] | None = None) -> dict:
 
 def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, plot: bool = True) -> Path:
     """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and ``response.png`` into ``out_dir``."""
-    d = prepare_dir(out_dir)
+    d = prepare_dir(out_dir, RESULT_FILES)
     atomic_write_text(d / "timeseries.csv", timeseries_csv(result.data))
     atomic_write_text(d / "metrics.json", json.dumps(summary(result, command), indent=2) + "\n")
     atomic_write_text(d / "config.toml", rig_to_toml(result.rig))

@@ -40,12 +40,14 @@ class FramedBackend(RigBackend):
         raise NotImplementedError
 
     def _pump(self, deadline: float) -> None:
+        # bounded by the deadline even while bytes keep arriving (line noise, a babbling rig): the
+        # watchdog must get its chance to trip
         while not self.queue:
             wait = deadline - time.monotonic()
             data = self._recv(max(0.0, wait))
             if data:
                 self.queue.extend(self.parser.feed(data))
-            elif wait <= 0.0:
+            if wait <= 0.0 or (not self.queue and time.monotonic() >= deadline):
                 return
 
     def _next(self, deadline: float) -> P.Message | None:
@@ -105,7 +107,11 @@ class FramedBackend(RigBackend):
             if m.type == P.ERROR:
                 raise FrameError(f"the rig reported error {m.payload[:1].hex()}: {m.payload[1:].decode(errors='replace')}")
             if m.type != P.SENSOR:
+                if time.monotonic() >= deadline:
+                    return None  # a stream of other frames must not hold the loop past its deadline
                 continue
+            if m.version != P.PROTOCOL_VERSION:
+                raise FrameError(f"malformed frame: protocol version {m.version}, expected {P.PROTOCOL_VERSION}")
             try:
                 raw_us, values = P.decode_sensor(m.payload)
             except ValueError as exc:

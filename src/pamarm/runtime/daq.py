@@ -91,6 +91,8 @@ class DaqBackend(RigBackend):
     """Software-timed sampling of a DAQ card through a driver object with ``read_inputs()`` (volts
     of INPUTS), ``read_counter()`` (encoder counts) and ``write_outputs(volts)``."""
 
+    safe_on_stop = False  # the card holds its last outputs: the loop must leave it safe
+
     provides_velocity = False
 
     def __init__(self, name: str, channel_map: dict):

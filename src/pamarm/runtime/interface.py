@@ -66,6 +66,10 @@ class RigBackend:
     #: fraction of a late arrival the loop's deadline grid follows per sample: small for a rig with
     #: its own clock (follow its drift, not its jitter), 1 for a rig that waits for the host
     clock_follow = 1e-3
+    #: True if the rig enters its own safe state when the host stops it (serial and sim rigs on
+    #: STOP or a command timeout); False if only the host can put it there (a DAQ card holds its
+    #: last outputs), so the loop sends the safe command at the end of every run
+    safe_on_stop = True
 
     def open(self, sample_period: float, command_timeout: float) -> None:
         """Connect and agree on the protocol (version handshake); raise :class:`RigError`."""

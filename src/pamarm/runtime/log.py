@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from pamarm._files import OutputError
 from pamarm.sim import signals as S
 
 #: Rows reach the operating system at least this often [s of run time] (the issue allows 100 ms).
@@ -34,22 +35,36 @@ LOOP_FORMAT = "%d,%.6f,%.6f,%.1f,%.1f,%.1f,%d\n"
 
 
 class _Stream:
+    """A log file written as the run goes; a failing disk is an :class:`OutputError` (one line)."""
+
     def __init__(self, path: Path):
-        self.fh = open(path, "w", encoding="utf-8", buffering=1 << 16)
+        self.path = path
+        try:
+            self.fh = open(path, "w", encoding="utf-8", buffering=1 << 16)
+        except OSError as exc:
+            raise OutputError(f"--log {path}: cannot be written ({exc.strerror or exc})") from None
         self.pending: list[str] = []
 
     def add(self, line: str) -> None:
         self.pending.append(line)
 
     def flush(self) -> None:
-        if self.pending:
-            self.fh.write("".join(self.pending))
-            self.pending.clear()
-        self.fh.flush()
+        try:
+            if self.pending:
+                self.fh.write("".join(self.pending))
+                self.pending.clear()
+            self.fh.flush()
+        except OSError as exc:
+            raise OutputError(f"--log {self.path}: cannot be written ({exc.strerror or exc})") from None
 
     def close(self) -> None:
-        self.flush()
-        self.fh.close()
+        try:
+            self.flush()
+        finally:
+            try:
+                self.fh.close()
+            except OSError:
+                pass  # the flush above has already reported the failure
 
 
 class RunLog:

@@ -306,6 +306,10 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
         finally:
             if gc_was_enabled:
                 gc.enable()
+            if safe_reason is None and not backend.safe_on_stop:
+                # a rig without a safe state of its own (a DAQ card holds its last outputs): the
+                # end of a run, even a normal one, leaves it in the defined safe state
+                backend.safe_state(limiter.safe_command(initial))
     periods = np.diff(release[:k]) if k > 1 else np.zeros(0)
     jitter = np.abs(periods - period) * 1e6
     return RunReport(

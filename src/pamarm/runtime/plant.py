@@ -139,6 +139,8 @@ class UdpLink(Link):
             except OSError:
                 return out
             out.extend(self.parser.feed(data))
+            if time.monotonic() >= deadline:
+                return out  # bounded even while data keeps arriving
 
     def close(self) -> None:
         self.sock.close()
@@ -174,6 +176,8 @@ class FdLink(Link):
             if not data:
                 return out
             out.extend(self.parser.feed(data))
+            if time.monotonic() >= deadline:
+                return out  # bounded even while data keeps arriving
 
 
 def sleep_until(deadline: float, spin: float = 1.5e-4) -> None:

@@ -56,7 +56,7 @@ class Watchdog:
         if self.frozen_frames:
             if values == self._last_analog:
                 self._same += 1
-                if self._same >= self.frozen_frames:
+                if self._same + 1 >= self.frozen_frames:  # _same counts repeats: N frames = N - 1 repeats
                     return f"frozen sensor values: identical readings in {self._same + 1} frames in a row (sequence {frame.seq})"
             else:
                 self._same = 0
@@ -68,12 +68,7 @@ class CommandLimiter:
     """Clips every command into the rig file's limits and defines the safe command."""
 
     def __init__(self, rig: Rig):
-        s = rig.safety
-        if s.max_brake_command > rig.brake.max_voltage + 1e-12:
-            raise ParameterError(
-                f"safety.max_brake_command = {s.max_brake_command:g} V is outside the allowed range "
-                f"[0, brake.max_voltage = {rig.brake.max_voltage:g}] V"
-            )
+        s = rig.safety  # the rig guarantees max_brake_command <= brake.max_voltage
         self.p_lo, self.p_hi = s.min_pressure_command, s.max_pressure_command
         self.brake_hi = s.max_brake_command
         self.safe_valves = s.safe_valves
@@ -94,9 +89,9 @@ class CommandLimiter:
 
     def safe_command(self, initial: tuple[float, float]) -> Command:
         """Valves hold the last safe pressures (or vent), brake at the safe voltage."""
-        if self.safe_valves == "vent":
-            p1 = p2 = 0.0
-        elif self.last_safe is not None:
+        if self.safe_valves == "vent":  # venting is always safe: not clipped up to min_pressure_command
+            return Command(0.0, 0.0, self.safe_brake, safe=True)
+        if self.last_safe is not None:
             p1, p2 = self.last_safe.p_flexor, self.last_safe.p_extensor
         else:
             p1, p2 = initial
