@@ -122,3 +122,8 @@ def test_uncompiled_kernel_gives_the_same_run(rig):
         plain = np.load(path)
     jitted = simulate(rig.replace(sim={"duration": 0.5})).data
     np.testing.assert_allclose(plain, jitted, rtol=1e-9, atol=1e-9)
+
+
+def test_the_dead_time_used_is_recorded(rig):
+    r = simulate(rig.replace(controller={"sample_period": 0.002}, sim={"duration": 0.1}, pneumatics={"valve_dead_time": 0.005}))
+    assert r.provenance["valve_dead_time_effective_s"] == pytest.approx(0.004)  # 2.5 samples: rounds to 2

@@ -101,6 +101,4 @@ def test_task_must_be_an_upward_step_of_whole_control_samples(rig):
         rig.replace(sim={"duration": 0.0004})
     with pytest.raises(ParameterError, match=r"sim.duration = 1.2345 s must be a whole multiple"):
         rig.replace(sim={"duration": 1.2345})
-    with pytest.raises(ParameterError, match=r"pneumatics.valve_dead_time = 0.0305 s must be a whole multiple"):
-        rig.replace(pneumatics={"valve_dead_time": 0.0305})
     assert rig.replace(sim={"duration": 1.234}).sim.duration == 1.234

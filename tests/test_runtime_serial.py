@@ -75,7 +75,7 @@ STRICT_10HZ = ["--rate", "10", "--duration", "0.8", "--set", "safety.frame_timeo
 @pytest.mark.parametrize("fault,args,needle,loops", [
     ("crc@0.2", ["--rate", "100", "--duration", "0.5"], "corrupted frame: CRC mismatch (SENSOR seq 20)", 20),
     ("nan@0.2", ["--rate", "100", "--duration", "0.5"], "non-finite sensor value: angle", 20),
-    ("frozen@0.3", ["--rate", "10", "--duration", "0.8", "--set", "safety.frozen_frames=3"], "frozen sensor values", 6),
+    ("frozen@0.3", ["--rate", "10", "--duration", "0.8", "--set", "safety.frozen_frames=3"], "frozen sensor values", 5),
     ("dropout@0.3", STRICT_10HZ, "sensor frame: sequence 3 ", 3),  # missing, or late if the host stalled
     ("delay@0.3:0.095", STRICT_10HZ, "sensor frame: sequence 3 ", 3),
 ])

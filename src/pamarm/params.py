@@ -394,13 +394,12 @@ class Rig:
                 f"task.target = {t.target / DEG:g} deg must be above task.initial_angle = {t.initial_angle / DEG:g} deg: "
                 f"the task is an upward step (the paper's lift), and the brake laws' sections assume it"
             )
-        for name, value in (("sim.duration", s.duration), ("pneumatics.valve_dead_time", self.pneumatics.valve_dead_time)):
-            periods = value / c.sample_period
-            if abs(periods - round(periods)) > 1e-6 * max(periods, 1.0) or (name == "sim.duration" and round(periods) < 1):
-                raise ParameterError(
-                    f"{name} = {value:g} s must be a whole multiple (at least {1 if name == 'sim.duration' else 0}) "
-                    f"of controller.sample_period = {c.sample_period:g} s (the controller runs and delays in whole samples)"
-                )
+        periods = s.duration / c.sample_period
+        if abs(periods - round(periods)) > 1e-6 * max(periods, 1.0) or round(periods) < 1:
+            raise ParameterError(
+                f"sim.duration = {s.duration:g} s must be a whole multiple (at least 1) of "
+                f"controller.sample_period = {c.sample_period:g} s (the controller runs in whole samples)"
+            )
         if c.dissipation_section > t.target - t.initial_angle + 1e-12:
             raise ParameterError(
                 f"controller.dissipation_section = {c.dissipation_section / DEG:g} deg is outside the allowed range "

@@ -214,6 +214,8 @@ def finish_run(rig: Rig, setup: Setup, status: int, data: np.ndarray, *, stats: 
         stats=stats,
         provenance={"package": "pamarm", "version": pamarm.__version__, "law": setup.law,
                     "pressures_initial_pa": setup.p_initial.tolist(), "pressures_target_pa": setup.p_target.tolist(),
+                    # the valve dead time acts in whole control samples: what the run used
+                    "valve_dead_time_effective_s": setup.delay_periods * rig.controller.sample_period,
                     **(provenance or {})},
     )
     if st is not Status.OK and throw:
