@@ -123,3 +123,12 @@ def test_cli_compare_writes_parquet(tmp_path):
     table = pq.read_table(out / "runs.parquet")
     assert table.num_rows == 2 * 3
     assert set(table.column("law").to_pylist()) == {"none", "energy", "skyhook"}
+
+
+def test_a_scenario_outside_the_rigs_range_is_skipped_not_fatal(rig):
+    narrow = rig.replace(arm={"angle_max": 1.4})  # 80 deg: the 90 deg targets cannot be asked for
+    b = C.baselines(narrow, C.default_scenarios(narrow))
+    skipped_90 = [name for name in b.skipped if "T90deg" in name]
+    assert len(skipped_90) == 12  # every 90 deg scenario: none aborts the study
+    assert sum("outside the movable range" in b.skipped[n] for n in skipped_90) >= 9
+    assert "paper" in {sc.name for sc in b.scenarios}

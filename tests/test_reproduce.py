@@ -255,6 +255,11 @@ def test_a_short_measured_run_cannot_confirm_fig10(rig, tmp_path):
     claim = reproduce(rig, tmp_path / "s", weights=Weights(1, 0), measured=short, sensitivity=False).claims[-1]
     assert claim.verdict == "not checked"
     assert "covers only 0.20 s of the 6 s horizon" in claim.evidence
+    # the model's metrics beside it are over the same 0.2 s, not the whole run
+    md = (tmp_path / "s" / "report.md").read_text()
+    assert "model, theta_alpha = 30 deg, over 0-0.20 s" in md
+    short_jv = float(re.search(r"\| speed_integral_rad \| ([0-9.]+) \| ([0-9.]+) \|", md).group(2))
+    assert short_jv < 0.9 * thirty.metrics["speed_integral_rad"]
 
 
 def test_sweep_records_a_failed_case_instead_of_stopping(rig):
@@ -306,3 +311,16 @@ def test_a_task_below_the_paper_range_sweeps_what_it_allows(tmp_path, capsys):
     je = np.array([num(r["difference_area_rad_s"]) for r in rows])
     best = int(np.argmin(0.75 * jv / jv[0] + 0.25 * je / je[0]))
     assert f"selected theta_alpha = {best} deg" in capsys.readouterr().out
+
+
+def test_sensitivity_is_judged_at_the_studys_theta_alpha_when_30_deg_is_not_allowed(rig, tmp_path):
+    # a 20 deg target: the study's theta_alpha is the selected one, and every variant is judged there too
+    small = rig.replace(task={"target": 20 * DEG}, controller={"dissipation_section": 10 * DEG})
+    rep = reproduce(small, tmp_path / "t", weights=Weights(1, 0),
+                    variants=(("brake.coil_time_constant", (0.5, 2.0)),), angles_deg=tuple(range(0, 21, 2)))
+    rows = list(csv.DictReader((tmp_path / "t" / "sensitivity.csv").open()))
+    assert len(rows) == 3
+    assert all(r["speed_ratio_choice"] not in ("", "nan") for r in rows), rows
+    md = (tmp_path / "t" / "report.md").read_text()
+    choice = rep.selection.theta_alpha_deg
+    assert f"J_v({choice:g} deg) / J_v(no brake)" in md and "J_v(30 deg)" not in md

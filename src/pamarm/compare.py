@@ -220,7 +220,7 @@ def baselines(rig: Rig, scenarios: list[Scenario]) -> Baselines:
         try:
             r = scenario_rig(rig, sc)
             off = run_case(r, "none")
-        except InfeasibleError as exc:
+        except (InfeasibleError, ParameterError) as exc:  # not realisable on this rig: reported, not fatal
             b.skipped[sc.name] = str(exc)
             continue
         if off["status"] != "ok":
@@ -445,7 +445,7 @@ def findings(c: Comparison) -> list[str]:
         out.append(f"The paper's law does not settle within the horizon in {', '.join(unsettled)}; its worst J_e ratio "
                    f"is {worst['je_ratio']:.2f} in {worst['scenario']} (final error {worst['final_error_deg']:.1f} deg).")
     if c.skipped:
-        out.append(f"Skipped (not realisable by the pressure controller): {', '.join(c.skipped)}.")
+        out.append(f"Skipped (not realisable on this rig: the pressure controller or the rig's limits): {', '.join(c.skipped)}.")
     return out
 
 

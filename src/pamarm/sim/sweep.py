@@ -40,6 +40,9 @@ from pamarm.params import ParameterError, field_metadata, PamarmError, Rig, coer
 from pamarm.sim import signals as S
 
 MAX_CASES = 10_000_000
+#: Bumped whenever the meaning of a row changes within a version (a sweep started by older code
+#: must not be resumed into a table of the new kind). 2: every case runs the rig's integrator.
+TABLE_REVISION = 2
 DESIGNS = ("lhs", "sobol")
 EXECUTORS = ("processes", "threads")
 SCHEMA_KEY = b"pamarm.sweep"
@@ -212,6 +215,7 @@ class SweepSpec:
 
         described = {
             "pamarm_version": pamarm.__version__,
+            "table_revision": TABLE_REVISION,
             "rig_sha256": hashlib.sha256(rig_to_toml(self.rig).encode()).hexdigest(),
             "keys": list(self.keys),
             "design": self.design,

@@ -176,6 +176,18 @@ def claim_energy(none_run, brake_run, choice_deg) -> Claim:
 MIN_MEASURED_COVERAGE = 0.5
 
 
+def measured_window(measured, run) -> float:
+    """End of the time both a measured run (after its step) and a simulated one cover [s]."""
+    return min(float(measured.after_step().time[-1]), float(run.time[-1]))
+
+
+def model_metrics_over(run, rig, t_end: float) -> dict[str, float]:
+    """Step metrics of a simulated run over [0, t_end], to compare with a measured run that long."""
+    keep = run.time <= t_end + 1e-12
+    return step_metrics(run.time[keep], run["theta"][keep], rig.task.target, rig.task.initial_angle,
+                        rig.sim.settle_band)
+
+
 def claim_model_vs_measured(measured, brake_run, rig, choice_deg) -> Claim:
     statement = ("The model reproduces the manipulator's measured response (dead time, rise time and motion) "
                  f"with theta_alpha = {choice_deg:g} deg.")
@@ -183,12 +195,12 @@ def claim_model_vs_measured(measured, brake_run, rig, choice_deg) -> Claim:
         return Claim("Fig 10", statement, "not checked",
                      "no measured run was given (pamarm reproduce --experiment CSV); pamarm ships no experimental data")
     m = measured.after_step()
-    t_end = min(float(m.time[-1]), float(brake_run.time[-1]))
+    t_end = measured_window(measured, brake_run)
     keep = m.time <= t_end
     sim_theta = np.interp(m.time[keep], brake_run.time, brake_run["theta"])
     rms = float(np.sqrt(np.mean((m["theta"][keep] - sim_theta) ** 2))) / DEG
     mm = measured_metrics(measured, rig)
-    sm = step_metrics(brake_run.time, brake_run["theta"], rig.task.target, rig.task.initial_angle, rig.sim.settle_band)
+    sm = model_metrics_over(brake_run, rig, t_end)  # the same window as the measured run
     ev = (f"over 0-{t_end:.2f} s the RMS angle difference is {rms:.2f} deg; overshoot {mm['overshoot_deg']:.2f} "
           f"(measured) against {sm['overshoot_deg']:.2f} deg (model); t90 {_f(mm['t90_s'], '.3f')} against "
           f"{_f(sm['t90_s'], '.3f')} s; J_v {mm['speed_integral_rad']:.3f} against {sm['speed_integral_rad']:.3f} rad")

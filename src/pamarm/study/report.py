@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from pamarm.sim.signals import SIGNALS
 from pamarm.study.document import Document
-from pamarm.study.sensitivity import QUANTITIES, SELECTIONS, elasticity
+from pamarm.study.sensitivity import QUANTITIES, SELECTIONS, elasticity, quantity_label
 from pamarm.study.sweep import PAPER_CASES_DEG
 
 DEG = math.pi / 180.0
@@ -71,6 +71,9 @@ class ReportInputs:
     choice_deg: float
     baseline_quantities: dict
     sensitivity_summary: str
+    #: the model's metrics over the measured run's window, and that window's end [s]
+    model_window_metrics: dict | None = None
+    window_end_s: float | None = None
 
 
 def _fmt(v, fmt):
@@ -170,8 +173,9 @@ def build_report(inp: ReportInputs) -> Document:
         doc.para(f"Source `{m.source}`: {len(m)} samples from {m.time[0]:g} to {m.time[-1]:g} s, columns "
                  f"{', '.join('`' + csv_names[k] + '`' for k in m.columns)}. Metadata: {meta}.")
         mm = inp.measured_metrics
-        sim = sweep.case(inp.choice_deg).metrics if inp.choice_deg in sweep.angles_deg else {}
-        doc.table(["metric", "measured", f"model, theta_alpha = {inp.choice_deg:g} deg"], [
+        sim = inp.model_window_metrics or {}
+        window = f", over 0-{inp.window_end_s:.2f} s" if inp.window_end_s is not None else ""
+        doc.table(["metric", f"measured{window}", f"model, theta_alpha = {inp.choice_deg:g} deg{window}"], [
             [k, _fmt(mm.get(k), ".4f"), _fmt(sim.get(k), ".4f")] for k in
             ("speed_integral_rad", "difference_area_rad_s", "overshoot_deg", "settling_time_s", "t90_s",
              "final_angle_deg")])
@@ -181,7 +185,8 @@ def build_report(inp: ReportInputs) -> Document:
         doc.para("The whole sweep rerun with one parameter scaled, all else fixed. The elasticity "
                  "ln(q_high/q_low)/ln(p_high/p_low) ranks how strongly each parameter moves each quantity "
                  "(1: in proportion).")
-        header = (["parameter", "value"] + [label + (f" [{unit}]" if unit else "") for _, label, unit, _ in QUANTITIES]
+        header = (["parameter", "value"] + [quantity_label(label, inp.choice_deg) + (f" [{unit}]" if unit else "")
+                                            for _, label, unit, _ in QUANTITIES]
                   + [f"{label} [deg]" for _, label in SELECTIONS])
         base = inp.baseline_quantities
         rows = [["(baseline)", "rig"] + [_fmt(base[k], f) for k, _, _, f in QUANTITIES]
@@ -200,7 +205,8 @@ def build_report(inp: ReportInputs) -> Document:
                 lo, hi = min(vs, key=lambda v: v.value), max(vs, key=lambda v: v.value)
                 erows.append([f"`{key}`"] + [_fmt(elasticity(lo, hi, k), "+.2f") for k, _, _, _ in QUANTITIES]
                              + [f"{_fmt(lo.quantities[k], 'g')} → {_fmt(hi.quantities[k], 'g')}" for k, _ in SELECTIONS])
-        doc.table(["parameter"] + [label for _, label, _, _ in QUANTITIES] + [f"{label}, low → high" for _, label in SELECTIONS],
+        doc.table(["parameter"] + [quantity_label(label, inp.choice_deg) for _, label, _, _ in QUANTITIES]
+                  + [f"{label}, low → high" for _, label in SELECTIONS],
                   erows, caption="Elasticities (from the low to the high value) and the shift of the selections.")
         doc.para(inp.sensitivity_summary)
     else:

@@ -22,8 +22,8 @@ from pamarm.sim.engine import simulate
 from pamarm.study import claims as C
 from pamarm.study.report import ReportInputs, build_report
 from pamarm.study.selection import Weights, select_from_sweep
-from pamarm.study.sensitivity import (DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, run_sensitivity,
-                                     study_quantities)
+from pamarm.study.sensitivity import (DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, quantity_label,
+                                     run_sensitivity, study_quantities)
 from pamarm.study.sweep import PAPER_CASES_DEG, PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, case_rig, run_sweep, sweep_csv
 
 DEG = math.pi / 180.0
@@ -53,7 +53,7 @@ def _sensitivity_csv(baseline: dict, variants) -> str:
 def _c(v) -> str:
     return "" if v is None or not math.isfinite(v) else f"{v:.10g}"
 
-def sensitivity_summary(variants) -> str:
+def sensitivity_summary(variants, choice_deg: float = PAPER_CHOICE_DEG) -> str:
     """One paragraph: which parameter moves each quantity most."""
     by_key: dict[str, list] = {}
     for v in variants:
@@ -68,7 +68,7 @@ def sensitivity_summary(variants) -> str:
         el = {k: e for k, e in el.items() if math.isfinite(e)}
         if el:
             k = max(el, key=lambda k: abs(el[k]))
-            parts.append(f"{label}: `{k}` (elasticity {el[k]:+.2f})")
+            parts.append(f"{quantity_label(label, choice_deg)}: `{k}` (elasticity {el[k]:+.2f})")
     shift = {k: abs(hi.quantities["selected_deg"] - lo.quantities["selected_deg"]) for k, (lo, hi) in pairs.items()}
     shift = {k: s for k, s in shift.items() if math.isfinite(s)}
     text = "Largest effect on " + "; ".join(parts) + "."
@@ -101,7 +101,7 @@ def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None,
     baseline_q = study_quantities(sweep, weights, choice)
     found = []
     if sensitivity:
-        found = run_sensitivity(rig, weights, variants, angles_deg, progress=say)
+        found = run_sensitivity(rig, weights, variants, angles_deg, progress=say, choice_deg=choice)
 
     claims = [C.claim_suppression(none_m, brake_m, none_run, brake_run, rig, choice),
               *C.claim_metrics_trend(sweep, selection, float(PAPER_CHOICE_DEG)),
@@ -146,7 +146,10 @@ def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None,
         command=command or ["pamarm", "reproduce"], version=pamarm.__version__,
         generated_utc=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
         seconds=_time.perf_counter() - start, choice_deg=choice, baseline_quantities=baseline_q,
-        sensitivity_summary=sensitivity_summary(found))
+        sensitivity_summary=sensitivity_summary(found, choice),
+        model_window_metrics=None if measured is None else C.model_metrics_over(
+            brake_run, rig, C.measured_window(measured, brake_run)),
+        window_end_s=None if measured is None else C.measured_window(measured, brake_run))
     doc = build_report(inputs)
 
     written = []

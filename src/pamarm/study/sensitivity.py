@@ -30,11 +30,17 @@ DEFAULT_VARIANTS: tuple[tuple[str, tuple[float, ...]], ...] = (
 #: elasticities are reported too.
 QUANTITIES = (
     ("overshoot_none_deg", "no-brake overshoot", "deg", ".2f"),
-    ("speed_ratio_choice", "J_v(30 deg) / J_v(no brake)", "", ".3f"),
-    ("area_ratio_choice", "J_e(30 deg) / J_e(no brake)", "", ".3f"),
-    ("overshoot_choice_deg", "overshoot at 30 deg", "deg", ".2f"),
-    ("settling_choice_s", "settling at 30 deg", "s", ".3f"),
+    ("speed_ratio_choice", "J_v({choice} deg) / J_v(no brake)", "", ".3f"),
+    ("area_ratio_choice", "J_e({choice} deg) / J_e(no brake)", "", ".3f"),
+    ("overshoot_choice_deg", "overshoot at {choice} deg", "deg", ".2f"),
+    ("settling_choice_s", "settling at {choice} deg", "s", ".3f"),
 )
+
+
+def quantity_label(label: str, choice_deg: float) -> str:
+    """A label of :data:`QUANTITIES` for the theta_alpha the study is judged at (the paper's 30 deg,
+    or the selected one when the task does not allow 30 deg)."""
+    return label.format(choice=f"{choice_deg:g}")
 #: The selections reported for every variant (key, label): with the given weights, and by J_v alone.
 SELECTIONS = (
     ("selected_deg", "selected theta_alpha"),
@@ -93,7 +99,8 @@ def study_quantities(sweep, weights: Weights, choice_deg: float = PAPER_CHOICE_D
 
 
 def run_sensitivity(rig: Rig, weights: Weights, variants=DEFAULT_VARIANTS, angles_deg=PAPER_SWEEP_DEG,
-                    progress: Callable[[str], None] | None = None) -> list[Variant]:
+                    progress: Callable[[str], None] | None = None,
+                    choice_deg: float = PAPER_CHOICE_DEG) -> list[Variant]:
     """Rerun the sweep for every (key, factor) of ``variants``; parameters that are zero are skipped
     (a factor cannot move them)."""
     out = []
@@ -104,7 +111,7 @@ def run_sensitivity(rig: Rig, weights: Weights, variants=DEFAULT_VARIANTS, angle
             continue
         value = base_value * factor
         sweep = run_sweep(_with(rig, key, value), angles_deg)
-        out.append(Variant(key, factor, value, study_quantities(sweep, weights)))
+        out.append(Variant(key, factor, value, study_quantities(sweep, weights, choice_deg)))
         if progress:
             progress(f"sensitivity: {i + 1}/{len(todo)} sweeps ({key} x {factor:g})")
     return out
