@@ -235,3 +235,39 @@ def test_console_progress_line():
     line = out.getvalue()
     assert line.startswith("\r") and "loops 10" in line and "misses 1" in line
     assert "jitter p99 200 us" in line and "compute p99 50 us" in line  # two periods 200 us off
+
+
+def test_a_host_stall_is_not_blamed_on_a_lockstep_rig(rig, monkeypatch):
+    """A lockstep rig sends frame k only after command k - 1: a 3 ms stall of the host delays that
+    frame, and must not be reported as the rig's missing frame. (Timed from the grid instead, the
+    run trips within a few dozen loops on this machine every time.) The machine also stalls by
+    itself now and then, so of three runs at least one must complete."""
+    import time
+
+    from pamarm.runtime import loop as L
+    from pamarm.runtime.backends import SimBackend
+
+    original = L.BrakeController.step
+    calls = [0]
+
+    def stalling_step(self, frame):
+        calls[0] += 1
+        if calls[0] == 200:
+            time.sleep(0.003)
+        return original(self, frame)
+
+    monkeypatch.setattr(L.BrakeController, "step", stalling_step)
+    r = rig.replace(sim={"duration": 0.5})
+    outcomes = []
+    for _ in range(3):
+        calls[0] = 0
+        backend = SimBackend(r, lockstep=True)
+        backend.open(r.controller.sample_period, r.safety.command_timeout)
+        try:
+            report = L.run_loop(r, backend)
+        finally:
+            backend.close()
+        outcomes.append((report.loops, report.safe_state))
+        if report.safe_state is None:
+            break
+    assert outcomes[-1] == (501, None), outcomes

@@ -190,6 +190,7 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
     k = 0
     next_progress = 0.0
     wall_start = time.monotonic()
+    done = wall_start  # when the last command was written
 
     def trip(reason: str, detected: float) -> None:
         nonlocal safe_reason, safe_latency
@@ -218,6 +219,11 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                     break
                 due = t0 + k * period if k else time.monotonic() + FIRST_FRAME_TIMEOUT
                 limit = due + frame_timeout if k else due
+                if k and backend.clock_follow >= 1.0:
+                    # a rig that waits for the host sends frame k only after command k - 1 arrived: a
+                    # stall of the host delays it, so the timeout counts from that command (the loop's
+                    # own lateness is caught by safety.max_deadline_misses)
+                    limit = max(limit, done + frame_timeout)
                 try:
                     frame = backend.read(limit)
                 except FrameError as exc:
