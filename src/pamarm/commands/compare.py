@@ -28,13 +28,21 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def progress_printer(label: str):
+def progress_printer(label: str, estimate: bool = False):
+    """Progress lines on stderr every 10 %; with ``estimate`` the total is an upper bound (runs
+    that repeat an earlier one are not run again), so the lines say so and the last one gives the
+    count actually run."""
     state = {"next": 0}
 
     def report(done: int, total: int) -> None:
         pct = 100 * done // max(total, 1)
         if pct >= state["next"] or done == total:
-            sys.stderr.write(f"{label}: {done}/{total} runs ({pct} %)\n")
+            if estimate and done < total:
+                sys.stderr.write(f"{label}: {done} runs of at most {total}\n")
+            elif estimate:
+                sys.stderr.write(f"{label}: done, {done} runs\n")
+            else:
+                sys.stderr.write(f"{label}: {done}/{total} runs ({pct} %)\n")
             sys.stderr.flush()
             state["next"] = pct - pct % 10 + 10
 

@@ -76,7 +76,7 @@ def run(args) -> int:
     if args.out:
         out = prepare_dir(args.out, ("tune.json", "landscape.csv", "landscape.png"))
     result = T.tune(rig, scenarios, args.law, args.param, weights=args.weights, points=args.points, lower=lower,
-                    upper=upper, progress=progress_printer("tune"))
+                    upper=upper, progress=progress_printer("tune", estimate=True))
     doc = json_safe(dict(result.to_dict(), command=["pamarm", *sys.argv[1:]]))
     if args.out:
         atomic_write_text(out / "tune.json", json.dumps(doc, indent=2) + "\n")
