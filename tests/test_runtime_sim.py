@@ -238,10 +238,10 @@ def test_console_progress_line():
 
 
 def test_a_host_stall_is_not_blamed_on_a_lockstep_rig(rig, monkeypatch):
-    """A lockstep rig sends frame k only after command k - 1: a 3 ms stall of the host delays that
-    frame, and must not be reported as the rig's missing frame. (Timed from the grid instead, the
-    run trips within a few dozen loops on this machine every time.) The machine also stalls by
-    itself now and then, so of three runs at least one must complete."""
+    """A lockstep rig sends frame k only after command k - 1: a 20 ms stall of the host delays that
+    frame, and must not be reported as the rig's missing frame (5 ms timeout). Timed from the grid
+    instead, the stall trips the watchdog. The machine also stalls by itself now and then, so of
+    three runs at least one must complete."""
     import time
 
     from pamarm.runtime import loop as L
@@ -253,11 +253,11 @@ def test_a_host_stall_is_not_blamed_on_a_lockstep_rig(rig, monkeypatch):
     def stalling_step(self, frame):
         calls[0] += 1
         if calls[0] == 200:
-            time.sleep(0.003)
+            time.sleep(0.02)
         return original(self, frame)
 
     monkeypatch.setattr(L.BrakeController, "step", stalling_step)
-    r = rig.replace(sim={"duration": 0.5})
+    r = rig.replace(sim={"duration": 0.5}, safety={"frame_timeout": 0.005})
     outcomes = []
     for _ in range(3):
         calls[0] = 0
