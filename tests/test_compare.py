@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from pamarm import compare as C
+from pamarm.study import compare as C
 from pamarm.cli import main
 from pamarm.params import ParameterError
 from pamarm.sim.engine import simulate

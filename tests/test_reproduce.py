@@ -15,7 +15,7 @@ from pamarm.sim.engine import simulate
 from pamarm.study.reproduce import FILES, reproduce
 from pamarm.study.selection import SelectionError, Weights, parse_weights, select
 from pamarm.study.sensitivity import Variant, elasticity
-from pamarm.study.sweep import run_sweep
+from pamarm.study.section import run_sweep
 
 DEG = math.pi / 180.0
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -15,7 +15,7 @@ from pamarm.cli import main
 from pamarm.io.config import load_rig
 from pamarm.metrics import METRIC_KEYS
 from pamarm.params import ParameterError
-from pamarm.sim import sweep as W
+from pamarm.study import sweep as W
 from pamarm.sim.engine import simulate
 
 SHORT = ["--duration", "0.3"]

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from pamarm import compare as C
-from pamarm import tune as T
+from pamarm.study import compare as C
+from pamarm.study import tune as T
 from pamarm.cli import main
 from pamarm.params import ParameterError
 from pamarm.sim.engine import simulate

@@ -139,7 +139,7 @@ def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir:
 
 
 def run(args) -> int:
-    from pamarm.sim.sweep import default_workers
+    from pamarm.study.sweep import default_workers
 
     _check_counts(args)
     rig = rig_from_args(args)

@@ -65,7 +65,7 @@ def parse_laws(text: str | None) -> list[str] | None:
 
 
 def run(args) -> int:
-    from pamarm import compare as C
+    from pamarm.study import compare as C
     from pamarm.io.output import atomic_write_text, json_safe, prepare_dir
 
     rig = rig_from_args(args)

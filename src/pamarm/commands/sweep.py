@@ -69,7 +69,7 @@ class _Progress:
 
 
 def run(args) -> int:
-    from pamarm.sim import sweep as W
+    from pamarm.study import sweep as W
 
     rig = rig_from_args(args)
     grid = [W.parse_param(t) for t in args.param]

@@ -49,8 +49,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from pamarm import compare as C
-    from pamarm import tune as T
+    from pamarm.study import compare as C
+    from pamarm.study import tune as T
     from pamarm.commands.compare import progress_printer
     from pamarm.io.output import atomic_write_text, json_safe, prepare_dir
     from pamarm.params import ParameterError

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pamarm.sim.signals import SIGNALS
 from pamarm.study.document import Document
 from pamarm.study.sensitivity import QUANTITIES, SELECTIONS, elasticity, quantity_label
-from pamarm.study.sweep import PAPER_CASES_DEG
+from pamarm.study.section import PAPER_CASES_DEG
 
 DEG = math.pi / 180.0
 

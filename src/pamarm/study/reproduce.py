@@ -24,7 +24,7 @@ from pamarm.study.report import ReportInputs, build_report
 from pamarm.study.selection import Weights, select_from_sweep
 from pamarm.study.sensitivity import (DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, quantity_label,
                                      run_sensitivity, study_quantities)
-from pamarm.study.sweep import PAPER_CASES_DEG, PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, case_rig, run_sweep, sweep_csv
+from pamarm.study.section import PAPER_CASES_DEG, PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, case_rig, run_sweep, sweep_csv
 
 DEG = math.pi / 180.0
 FILES = ("fig8.png", "fig9.png", "fig10.png", "fig11.png", "sweep.csv", "sensitivity.csv", "report.md",

@@ -15,7 +15,7 @@ from typing import Callable
 
 from pamarm.params import Rig
 from pamarm.study.selection import SelectionError, Weights, select_from_sweep
-from pamarm.study.sweep import PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, run_sweep
+from pamarm.study.section import PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, run_sweep
 
 #: (rig key, factors): the pneumatic conductance is the knob the no-brake overshoot was calibrated
 #: with, so it gets a narrow range; the coil lag spans an ideal current driver (5 ms) to a slow

@@ -1,7 +1,7 @@
 """Robust tuning of a brake law's free parameter over a scenario set.
 
 Objective of one scenario (all metrics normalised by the brake-off run of the same scenario, see
-:mod:`pamarm.compare`): ``w_v·J_v/J_v,off + w_e·J_e/J_e,off + w_s·t_s/t_s,off``; the set objective
+:mod:`pamarm.study.compare`): ``w_v·J_v/J_v,off + w_e·J_e/J_e,off + w_s·t_s/t_s,off``; the set objective
 is its mean over the scenarios. The objective is piecewise smooth at best (latches, saturation,
 stick-slip), so the search is derivative-free: the landscape is sampled on a grid first, then the
 best grid cell is refined by bounded Brent search (``scipy.optimize.minimize_scalar``,
@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from pamarm import compare as C
+from pamarm.study import compare as C
 from pamarm.params import ParameterError, Rig
 
 
@@ -119,7 +119,7 @@ def tune(rig: Rig, scenarios: list[C.Scenario] | None = None, law: str = "energy
          upper: float | None = None, per_scenario: bool = True,
          progress: Callable[[int, int], None] | None = None) -> TuneResult:
     """Optimise ``parameter`` (default: the law's first free parameter) of ``law`` for the mean
-    objective over ``scenarios`` (default: :func:`pamarm.compare.default_scenarios`)."""
+    objective over ``scenarios`` (default: :func:`pamarm.study.compare.default_scenarios`)."""
     params = C.FREE_PARAMETERS.get(law)
     if law not in C.FREE_PARAMETERS or not params:
         tunable = [k for k, v in C.FREE_PARAMETERS.items() if v]
