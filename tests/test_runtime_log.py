@@ -31,7 +31,7 @@ def test_rows_reach_the_file_within_100_ms_of_run_time(tmp_path):
         t = k * period
         values = np.zeros(len(RUN_COLUMNS))
         values[0], values[1] = t, 0.01 * k
-        log.row(values, (k, t, 0.0, 0.0, 1000.0, 10.0, 0))
+        log.row(values, (k, t, 0.0, 0.0, 1000.0, 10.0, 0, 0))
         _, rows = on_disk_rows(tmp_path / "run.csv")
         lost = t - (rows[-1][0] if rows else -period)
         worst = max(worst, lost)

@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 from pamarm.params import DEG, ParameterError
 from pamarm.runtime.interface import SensorFrame
-from pamarm.runtime.safety import CommandLimiter, Watchdog
+from pamarm.runtime.safety import CommandLimiter, Watchdog, budget_warnings, hazard_budget
+from pamarm.runtime.text import untrusted
 
 
 def frame(seq, **kw):
@@ -24,7 +25,6 @@ def test_a_good_frame_passes(rig):
 
 @pytest.mark.parametrize("kw,seq,expected,needle", [
     ({}, 3, 4, "stale sensor frame: sequence 3 again"),
-    ({}, 6, 4, "missing sensor frame"),
     ({"angle": math.nan}, 0, 0, "non-finite sensor value: angle"),
     ({"pressure_extensor": math.inf}, 0, 0, "non-finite sensor value: pressure_extensor"),
     ({"velocity": math.nan}, 0, 0, "non-finite sensor value: velocity"),
@@ -34,6 +34,95 @@ def test_a_good_frame_passes(rig):
 ])
 def test_bad_frames_trip_with_their_reason(rig, kw, seq, expected, needle):
     assert needle in Watchdog(rig, 1e-3, True).check(frame(seq, **kw), expected)
+
+
+def test_skipped_sequence_numbers_are_survived_by_the_budget_profile_only(rig):
+    """A rig that fell behind its clock skips sequence numbers: counted and survived in the budget
+    profile, a trip in the strict one; a sequence number that goes back is stale in both."""
+    assert rig.safety.profile == "budget"
+    assert Watchdog(rig, 1e-3, True).check(frame(6), 4) is None
+    strict = Watchdog(rig.replace(safety={"profile": "strict"}), 1e-3, True)
+    assert "missing sensor frame: sequence 6 arrived, expected 4" in strict.check(frame(6), 4)
+    assert "stale sensor frame" in Watchdog(rig, 1e-3, True).check(frame(3), 4)
+
+
+def test_the_profile_selects_the_watchdog_limits(rig):
+    s = rig.safety
+    assert (s.watchdog_timeout, s.watchdog_misses) == (s.frame_timeout, s.max_deadline_misses)
+    strict = rig.replace(safety={"profile": "strict"}).safety
+    assert (strict.watchdog_timeout, strict.watchdog_misses) == (0.0008, 5)  # today's strict settings
+    with pytest.raises(ParameterError, match="safety.profile"):
+        rig.replace(safety={"profile": "lax"})
+
+
+def test_hazard_budget_from_the_arm_the_brake_and_the_valves(rig):
+    b = hazard_budget(rig)
+    inertia = rig.inertia  # 0.0709 kg m^2
+    stiffness = rig.task.stiffness + rig.gravity_moment * math.cos(rig.task.target)  # 5.73 + 1.40 N m/rad
+    assert b.natural_period == pytest.approx(2 * math.pi * math.sqrt(inertia / stiffness))
+    assert 0.62 < b.natural_period < 0.63
+    assert b.brake_reaction == pytest.approx(3 * rig.brake.coil_time_constant)  # 95 % of the torque
+    assert b.valve_reaction == 0.0  # the valves hold: nothing to wait for
+    assert b.budget == pytest.approx(b.natural_period / 4 - 0.06)  # 96.6 ms
+    vent = hazard_budget(rig.replace(safety={"safe_valves": "vent"}))
+    p = rig.pneumatics
+    assert vent.valve_reaction == pytest.approx(p.valve_dead_time + 3 * p.valve_time_constant)  # 90 ms
+    assert vent.budget == pytest.approx(b.natural_period / 4 - vent.valve_reaction)
+    stiff = hazard_budget(rig.replace(task={"stiffness": 2 * rig.task.stiffness}))
+    assert stiff.natural_period < b.natural_period and stiff.budget < b.budget
+
+
+def test_the_natural_period_is_the_simulated_arm_s_ringing_period(rig):
+    """Physics against physics: the linearised period of the budget is the period of the
+    simulated no-brake step response (peaks at 0.99, 1.62, 2.25 s)."""
+    import numpy as np
+
+    from pamarm.sim.engine import simulate
+
+    r = rig.replace(sim={"duration": 3.0})
+    result = simulate(r, law="none")
+    theta, t = result["theta"], result.time
+    peaks = [i for i in range(1, len(theta) - 1) if theta[i - 1] < theta[i] >= theta[i + 1] and t[i] > 0.5]
+    measured = float(np.mean(np.diff(t[peaks])))
+    assert measured == pytest.approx(hazard_budget(r).natural_period, rel=0.02)
+
+
+def test_the_built_in_safety_defaults_keep_within_the_hazard_budget(rig):
+    period = rig.controller.sample_period
+    b = hazard_budget(rig).budget
+    s = rig.safety
+    assert s.frame_timeout + period <= b and s.command_timeout + period <= b
+    assert s.max_deadline_misses * period <= b
+    assert budget_warnings(rig, period) == []
+    # the rig README states the budget the defaults come from
+    from pamarm.io.config import builtin_rig_path
+
+    readme = (builtin_rig_path().parent / "README.md").read_text()
+    assert f"{b * 1e3:.1f} ms" in readme
+    # what does not fit is said, naming the key
+    slow = rig.replace(safety={"command_timeout": 0.5})
+    assert any(w.startswith("safety.command_timeout = 500 ms") for w in budget_warnings(slow, period))
+    vent = rig.replace(safety={"safe_valves": "vent"})
+    assert any("hazard budget of 66.6 ms" in w for w in budget_warnings(vent, period))
+
+
+@pytest.mark.parametrize("raw,expected", [
+    ("plain text, 5 V", "plain text, 5 V"),
+    ("line\n# backend: forged", "line\\n# backend: forged"),
+    ("\x1b[2Jred\x1b[0m", "\\x1b[2Jred\\x1b[0m"),
+    ("nul\x00byte\r", "nul\\x00byte\\r"),
+    ("sep\u2028par\u2029bidi\u202e", "sep\\u2028par\\u2029bidi\\u202e"),
+    (b"bad \xff utf-8", "bad \ufffd utf-8"),
+])
+def test_untrusted_text_becomes_one_printable_line(raw, expected):
+    out = untrusted(raw)
+    assert out == expected
+    assert out.isprintable() and len(out.splitlines()) <= 1
+
+
+def test_untrusted_text_is_bounded():
+    out = untrusted("\n" * 1000, limit=50)
+    assert len(out) <= 53 and out.endswith("...")
 
 
 def test_rig_velocity_is_not_required_when_the_loop_differentiates(rig):

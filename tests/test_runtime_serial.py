@@ -36,20 +36,25 @@ class Emulator:
         return err
 
 
-def pamarm(*args, timeout=60):
+def pamarm(*args, timeout=120):
     return subprocess.run([*PAMARM, *args], capture_output=True, text=True, timeout=timeout)
 
 
+def said(stderr):
+    """The lines of stderr other than the slow-start notice (which a loaded machine may print)."""
+    return [ln for ln in stderr.splitlines() if not ln.startswith(("pamarm: compiling", "pamarm: ready after"))]
+
+
 def test_serial_run_against_the_emulator_matches_the_simulation(tmp_path):
-    """Lockstep emulator: the serial path (framing, float32 values, handshake) reproduces the simulation."""
-    emu = Emulator("--duration", "0.4", "--lockstep", *RELAXED)
-    p = pamarm("run", "--backend", f"serial:{emu.port}", "--duration", "0.4", "--json", "--log", str(tmp_path / "log"),
-               *RELAXED)
+    """Lockstep emulator, default settings: the serial path (framing, float32 values, handshake)
+    reproduces the simulation."""
+    emu = Emulator("--duration", "0.4", "--lockstep")
+    p = pamarm("run", "--backend", f"serial:{emu.port}", "--duration", "0.4", "--json", "--log", str(tmp_path / "log"))
     err = emu.finish()
     assert p.returncode == 0, p.stderr
     s = json.loads(p.stdout)
     sim = json.loads(pamarm("simulate", "--duration", "0.4", "--json").stdout)
-    assert s["safe_state"] is None and s["loops"] == 401
+    assert s["safe_state"] is None and s["complete"] is True and s["loops"] == 401
     assert s["backend"].startswith("serial:") and s["rate_hz"] == 1000.0
     for key in ("deadline_misses", "period_jitter_p50_us", "period_jitter_p99_us", "period_jitter_max_us",
                 "compute_p99_us"):
@@ -118,13 +123,15 @@ def test_killed_emulator_is_a_lost_transport(tmp_path):
     assert "lost transport" in (tmp_path / "run.csv").read_text()
 
 
-def test_rate_mismatch_is_refused_in_one_line():
+def test_rate_mismatch_is_refused_in_one_line_with_the_no_rig_status():
     emu = Emulator("--rate", "100")
-    p = pamarm("run", "--backend", f"serial:{emu.port}", "--rate", "200", "--duration", "0.1")
+    p = pamarm("run", "--backend", f"serial:{emu.port}", "--rate", "200", "--duration", "0.1",
+               "--set", "safety.max_deadline_misses=18")
     emu.proc.kill()
     emu.finish()
-    assert p.returncode == 2
-    assert p.stderr.count("\n") == 1 and "the rig samples every 10000 us; the loop needs 5000 us" in p.stderr
+    assert p.returncode == 3
+    lines = said(p.stderr)
+    assert len(lines) == 1 and "the rig samples every 10000 us; the loop needs 5000 us" in lines[0], p.stderr
 
 
 def test_protocol_version_mismatch_is_refused():
@@ -157,7 +164,9 @@ def test_protocol_version_mismatch_is_refused():
 @pytest.mark.parametrize("args,needle", [
     (["--backend", "bogus"], "unknown backend"),
     (["--backend", "serial:/dev/null@115200"], "115200 baud carries at most 295 samples/s"),
-    (["--backend", "serial:nonexistent-port"], "cannot open the port"),
+    (["--backend", "serial:nonexistent-port"], "no such port"),
+    (["--backend", "sim", "--rate", "10"], "safety.command_timeout = 0.09 s must be longer than the sample period"),
+    (["--backend", "sim", "--set", "safety.profile=lax"], "safety.profile"),
     (["--backend", "serial:x@fast"], "BAUD must be a whole number"),
     (["--backend", "sim", "--fault", "melt@1"], "expected KIND@SECONDS"),
     (["--backend", "serial:x", "--fault", "nan@1"], "--fault is injected by the simulated rig"),
@@ -186,6 +195,7 @@ def test_ctrl_c_reaches_the_safe_state_and_writes_the_summary(tmp_path):
     s = json.loads(out)
     assert s["safe_state"] == "interrupted (Ctrl-C)" and s["safe_state_latency_us"] <= 1000
     assert "safe state at t = " in run_csv.read_text() and (tmp_path / "summary.json").exists()
+    assert "pamarm: safe state at t = " in err and "interrupted (Ctrl-C)" in err
 
 
 def test_killed_host_leaves_a_readable_log(tmp_path):
@@ -200,7 +210,7 @@ def test_killed_host_leaves_a_readable_log(tmp_path):
     rows = [list(map(float, ln.split(","))) for ln in lines[1:]]  # every line complete and numeric
     assert len(rows) > 400 and all(len(r) == len(lines[0].split(",")) for r in rows)
     times = [r[0] for r in rows]
-    assert times == sorted(times) and times[0] == 0.0
+    assert times == sorted(times) and 0.0 <= times[0] < 0.1  # the loop may skip ahead from frame 0 on a busy machine
     loop = (tmp_path / "loop.csv").read_text().splitlines()
     last_release = float(loop[-1].split(",")[2])
     # rows reach the OS every 50 ms; allow for the machine's scheduling delays on top

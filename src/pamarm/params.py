@@ -305,14 +305,26 @@ class SimParams(_Section):
 
 @dataclass(frozen=True, kw_only=True)
 class SafetyParams(_Section):
-    """Command limits, watchdog and safe state of the real-time runtime (``pamarm run``)."""
+    """Command limits, watchdog and safe state of the real-time runtime (``pamarm run``).
+
+    The timing keys come from the rig's hazard budget (:func:`pamarm.runtime.safety.hazard_budget`,
+    derived in the rig's README): how long the rig may go without a fresh sensor frame or a fresh
+    command before anything unsafe can happen."""
 
     SECTION = "safety"
     min_pressure_command: float = _p("Pa", 0.0, 1e6, "lowest gauge pressure ever commanded to a valve")
     max_pressure_command: float = _p("Pa", 0.0, 1e6, "highest gauge pressure ever commanded to a valve")
     max_brake_command: float = _p("V", 0.0, 24.0, "highest brake command voltage ever issued")
-    frame_timeout: float = _p("s", 1e-5, 1.0, "a sensor frame this late after its due time is missing", open_lo=True)
-    max_deadline_misses: int = _p("", 1, 100000, "this many deadline misses in a row trip the watchdog", integer=True)
+    profile: str = _choice(("budget", "strict"), "watchdog profile: budget (late frames survived within the hazard "
+                                                 "budget) or strict (for a real-time kernel)")
+    frame_timeout: float = _p("s", 1e-5, 1.0, "budget profile: the next sensor frame may be this late after its due "
+                                               "time before the watchdog trips", open_lo=True)
+    max_deadline_misses: int = _p("", 1, 100000, "budget profile: this many samples in a row without a command in "
+                                                 "time (late or skipped) trip the watchdog", integer=True)
+    strict_frame_timeout: float = _p("s", 1e-5, 1.0, "strict profile: a sensor frame this late after its due time "
+                                                      "trips the watchdog", open_lo=True)
+    strict_max_deadline_misses: int = _p("", 1, 100000, "strict profile: this many deadline misses in a row trip "
+                                                        "the watchdog", integer=True)
     frozen_frames: int = _p("", 0, 1000000, "this many frames with bit-identical analog readings trip the watchdog (0: off)",
                             integer=True)
     angle_margin: float = _p("rad", 0.0, 1.0, "encoder readings beyond the end stops by more than this are out of range")
@@ -322,6 +334,16 @@ class SafetyParams(_Section):
     safe_valves: str = _choice(("hold", "vent"), "valves in the safe state: hold the last safe pressures, or vent to 0")
     safe_brake_command: float = _p("V", 0.0, 24.0, "brake command voltage in the safe state (brake.max_voltage: fully on)")
     command_timeout: float = _p("s", 1e-4, 10.0, "the rig enters its own safe state when no command arrives for this long")
+
+    @property
+    def watchdog_timeout(self) -> float:
+        """The frame timeout of the selected profile [s]."""
+        return self.strict_frame_timeout if self.profile == "strict" else self.frame_timeout
+
+    @property
+    def watchdog_misses(self) -> int:
+        """The consecutive-miss limit of the selected profile."""
+        return self.strict_max_deadline_misses if self.profile == "strict" else self.max_deadline_misses
 
     def _check(self):
         if self.min_pressure_command > self.max_pressure_command:

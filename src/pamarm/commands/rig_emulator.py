@@ -1,4 +1,9 @@
-"""``pamarm rig-emulator``: the simulated rig behind the serial protocol, on a pseudo-terminal."""
+"""``pamarm rig-emulator``: the simulated rig behind the serial protocol, on a pseudo-terminal.
+
+The plant is compiled (or loaded from numba's cache) before the port is printed: once the port is
+on stdout the emulator answers a HELLO at once. Exit status: 0 every connection was served, 1 no
+host said HELLO within ``--wait``, 2 bad input.
+"""
 
 from __future__ import annotations
 
@@ -49,7 +54,7 @@ def run(args) -> int:
     import os
     import tty
 
-    from pamarm.commands.run import rig_for_run
+    from pamarm.commands.run import SlowStart, rig_for_run
     from pamarm.params import ParameterError
     from pamarm.runtime.plant import Fault, FdLink, RealtimePlant
 
@@ -63,22 +68,27 @@ def run(args) -> int:
         refused = request_realtime()
         if refused:
             sys.stderr.write(f"pamarm rig-emulator: warning: {refused}; running without it\n")
+    # compile (or load) the plant first: the port is printed only when the rig can answer at once
+    with SlowStart("compiling the simulated rig (the first run after an install compiles it, 10-30 s; later runs "
+                   "load it from the cache)", prog="pamarm rig-emulator"):
+        plant = RealtimePlant(rig, None, fault=fault, lockstep=args.lockstep)
     master, slave = os.openpty()
     tty.setraw(slave)
     tty.setraw(master)
     port = os.ttyname(slave)
     sys.stdout.write(port + "\n")
     sys.stdout.flush()
-    link = FdLink(master)
-    plant = RealtimePlant(rig, link, fault=fault, lockstep=args.lockstep)
+    plant.link = FdLink(master)
     try:
         for i in range(args.connections):
             why = plant.serve(hello_timeout=args.wait, pre_step=args.settle)
+            safe = plant.describe_safe_state()
             sys.stderr.write(f"pamarm rig-emulator: connection {i + 1} ended: {why}"
-                             f"{f'; rig safe state: {plant.safe_entered}' if plant.safe_entered else ''}; "
-                             f"{plant.late_commands} late commands\n")
+                             f"{f'; rig safe state: {safe}' if safe else ''}; "
+                             f"{plant.late_commands} late commands, {plant.skipped_ticks} skipped samples\n")
             plant.safe_entered = None
             plant.late_commands = 0
+            plant.skipped_ticks = 0
             if why.startswith("no HELLO"):
                 return 1
     finally:

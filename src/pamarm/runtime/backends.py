@@ -16,9 +16,13 @@ import time
 from pamarm.params import ParameterError, Rig
 from pamarm.runtime import protocol as P
 from pamarm.runtime.interface import Command, FrameError, RigBackend, RigError, SensorFrame, TransportError
+from pamarm.runtime.text import untrusted
 
 DEFAULT_BAUD = 921600
-HANDSHAKE_TIMEOUT = 5.0  # s to wait for the rig's HELLO_ACK (resending HELLO every 0.2 s)
+HANDSHAKE_TIMEOUT = 5.0  # s to wait for the rig's HELLO_ACK (a board that resets when its port opens boots in 1-3 s)
+HELLO_RESEND = 0.2  # s between HELLOs while no answer comes
+STARTING_TIMEOUT = 60.0  # s the host waits in all for a rig that answers ERROR 6 ("starting")
+ACK_ERROR_WAIT = 0.02  # s the host waits after HELLO_ACK for an ERROR stating the rig's objection
 
 
 class FramedBackend(RigBackend):
@@ -55,20 +59,35 @@ class FramedBackend(RigBackend):
         return self.queue.popleft() if self.queue else None
 
     # interface -----------------------------------------------------------------------------------
-    def open(self, sample_period: float, command_timeout: float) -> None:
+    def open(self, sample_period: float, command_timeout: float, notify=None) -> None:
+        """The handshake: HELLO every ``HELLO_RESEND`` s until HELLO_ACK, for ``HANDSHAKE_TIMEOUT`` s
+        (up to ``STARTING_TIMEOUT`` s while the rig answers ERROR 6, "starting": ``notify`` gets
+        one line about it). Raises :class:`RigError` (``pamarm run`` exits with status 3)."""
         self.period = sample_period
-        end = time.monotonic() + HANDSHAKE_TIMEOUT
+        begin = time.monotonic()
+        end = begin + HANDSHAKE_TIMEOUT
+        said_starting = False
+        n = 0
         while time.monotonic() < end:
-            self._send(P.hello(0, sample_period, command_timeout))
-            resend = min(end, time.monotonic() + 0.2)
+            self._send(P.hello(n, sample_period, command_timeout))
+            n += 1
+            resend = min(end, time.monotonic() + HELLO_RESEND)
             while True:
                 m = self._next(resend)
                 if m is None:
                     break
                 if not m.crc_ok:
                     continue
+                if m.type == P.ERROR and m.payload[:1] == bytes([P.ERR_STARTING]):
+                    # the rig is alive but not ready: wait longer, and say so once
+                    end = max(end, min(begin + STARTING_TIMEOUT, time.monotonic() + HANDSHAKE_TIMEOUT))
+                    if notify is not None and not said_starting:
+                        notify(f"{self.name}: the rig is starting ({P.describe_error(m.payload)}); waiting up to "
+                               f"{STARTING_TIMEOUT:g} s")
+                        said_starting = True
+                    continue
                 if m.type == P.ERROR:
-                    raise RigError(f"{self.name}: the rig refused the connection: {m.payload[1:].decode(errors='replace')}")
+                    raise RigError(f"{self.name}: the rig refused the connection: {P.describe_error(m.payload)}")
                 if m.type == P.HELLO_ACK:
                     version, period_us, flags = P.HELLO_ACK_PAYLOAD.unpack(m.payload)
                     if version != P.PROTOCOL_VERSION or m.version != P.PROTOCOL_VERSION:
@@ -81,15 +100,14 @@ class FramedBackend(RigBackend):
                     if flags & P.ACK_LOCKSTEP:  # the rig's clock waits for ours: the grid follows it at once
                         self.clock_follow = 1.0
                     # an ERROR may follow an ACK (the rig states its objection after identifying itself)
-                    m2 = self._next(time.monotonic() + 0.02)
-                    if m2 is not None and m2.type == P.ERROR:
-                        raise RigError(f"{self.name}: the rig refused the connection: "
-                                       f"{m2.payload[1:].decode(errors='replace')}")
+                    m2 = self._next(time.monotonic() + ACK_ERROR_WAIT)
+                    if m2 is not None and m2.type == P.ERROR and m2.crc_ok:
+                        raise RigError(f"{self.name}: the rig refused the connection: {P.describe_error(m2.payload)}")
                     if m2 is not None:
                         self.queue.appendleft(m2)
                     return
-        raise RigError(f"{self.name}: no answer to HELLO within {HANDSHAKE_TIMEOUT:g} s (is the rig running and "
-                       f"speaking pamarm protocol version {P.PROTOCOL_VERSION}?)")
+        raise RigError(f"{self.name}: no answer to HELLO within {time.monotonic() - begin:.3g} s (is the rig running "
+                       f"and speaking pamarm protocol version {P.PROTOCOL_VERSION}?)")
 
     def start(self) -> None:
         self.queue.clear()
@@ -103,9 +121,9 @@ class FramedBackend(RigBackend):
             if m is None:
                 return None
             if not m.crc_ok:
-                raise FrameError(f"corrupted frame: CRC mismatch ({P.TYPE_NAMES.get(m.type, hex(m.type))} seq {m.seq})")
+                raise FrameError(f"corrupted frame: CRC mismatch ({P.TYPE_NAMES.get(m.type, f'type {m.type}')} seq {m.seq})")
             if m.type == P.ERROR:
-                raise FrameError(f"the rig reported error {m.payload[:1].hex()}: {m.payload[1:].decode(errors='replace')}")
+                raise FrameError(f"the rig reported {P.describe_error(m.payload)}")
             if m.type != P.SENSOR:
                 if time.monotonic() >= deadline:
                     return None  # a stream of other frames must not hold the loop past its deadline
@@ -129,7 +147,7 @@ class FramedBackend(RigBackend):
 
     def safe_state(self, command: Command) -> None:
         try:
-            self._send(P.command(0xFFFFFFFF, command.p_flexor, command.p_extensor, command.brake, True))
+            self._send(P.command(P.SAFE_SEQ, command.p_flexor, command.p_extensor, command.brake, True))
         except Exception:  # the link may be gone; the rig's own command timeout takes over
             pass
 
@@ -141,7 +159,11 @@ class FramedBackend(RigBackend):
 
 
 class SimBackend(FramedBackend):
-    """The pamarm plant in a separate process, stepped in real time, over UDP on 127.0.0.1."""
+    """The pamarm plant in a separate process, stepped in real time, over UDP on 127.0.0.1.
+
+    :meth:`prepare` builds the plant in this process (compiling, or loading from numba's cache,
+    its stepping functions); :meth:`open` forks the rig process, which inherits the compiled code
+    and so answers the handshake at once, however cold the cache was."""
 
     name = "sim"
 
@@ -155,26 +177,34 @@ class SimBackend(FramedBackend):
         self.pre_step = pre_step
         self.process = None
         self.sock = None
+        self.plant = None
 
-    def open(self, sample_period: float, command_timeout: float) -> None:
+    def prepare(self, sample_period: float | None = None) -> None:
+        from pamarm.runtime.plant import RealtimePlant
+
+        if sample_period is not None:
+            self.rig = self.rig.replace(controller={"sample_period": sample_period})
+        if self.plant is None or self.plant.period != self.rig.controller.sample_period:
+            self.plant = RealtimePlant(self.rig, None, fault=self.fault, float64=True, lockstep=self.lockstep)
+
+    def open(self, sample_period: float, command_timeout: float, notify=None) -> None:
         from pamarm.runtime.plant import serve_udp
 
+        methods = multiprocessing.get_all_start_methods()
+        if "fork" not in methods:
+            raise RigError("the sim backend needs a POSIX system (fork)")
+        self.prepare(sample_period)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         rig_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         rig_sock.bind(("127.0.0.1", 0))
         self.peer = rig_sock.getsockname()
-        methods = multiprocessing.get_all_start_methods()
-        if "fork" not in methods:
-            raise RigError("the sim backend needs a POSIX system (fork)")
         ctx = multiprocessing.get_context("fork")
-        rig = self.rig.replace(controller={"sample_period": sample_period})
         self.process = ctx.Process(target=serve_udp, name="pamarm-sim-rig", daemon=True,
-                                   args=(rig, rig_sock, self.sock.getsockname()[1], self.fault, self.pre_step,
-                                         self.lockstep))
+                                   args=(self.plant, rig_sock, self.sock.getsockname()[1], self.pre_step))
         self.process.start()
         rig_sock.close()
-        super().open(sample_period, command_timeout)
+        super().open(sample_period, command_timeout, notify)
 
     def _send(self, data: bytes) -> None:
         try:
@@ -224,12 +254,12 @@ class SerialBackend(FramedBackend):
         super().__init__()
         self.port = port
         self.baud = baud
-        self.name = f"serial:{port}@{baud}"
+        self.name = untrusted(f"serial:{port}@{baud}")  # for messages and logs; the port is opened as given
         self.ser = None
 
-    def open(self, sample_period: float, command_timeout: float) -> None:
-        import serial
-
+    def check(self, sample_period: float) -> None:
+        """Bad input, found before anything is prepared or sent: a rate the baud rate cannot carry,
+        a port path that does not exist."""
         rate = 1.0 / sample_period
         if rate > P.max_rate(self.baud):
             raise ParameterError(
@@ -237,12 +267,19 @@ class SerialBackend(FramedBackend):
                 f"({P.SENSOR_FRAME_SIZE}-byte frames, 8N1); --rate {rate:g} needs at least "
                 f"{rate * 10 * P.SENSOR_FRAME_SIZE:.0f} baud"
             )
+        if "://" not in self.port and not os.path.exists(self.port):  # a path, not one of pyserial's URLs
+            raise ParameterError(f"--backend {self.name}: no such port")
+
+    def open(self, sample_period: float, command_timeout: float, notify=None) -> None:
+        import serial
+
+        self.check(sample_period)
         try:
             self.ser = serial.Serial(self.port, self.baud, timeout=0, write_timeout=0.1)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise RigError(f"--backend {self.name}: cannot open the port ({exc})") from None
+            raise RigError(f"--backend {untrusted(self.name)}: cannot open the port ({untrusted(str(exc))})") from None
         self.ser.reset_input_buffer()
-        super().open(sample_period, command_timeout)
+        super().open(sample_period, command_timeout, notify)
 
     def _send(self, data: bytes) -> None:
         import serial
@@ -250,7 +287,7 @@ class SerialBackend(FramedBackend):
         try:
             self.ser.write(data)
         except (serial.SerialException, OSError) as exc:
-            raise TransportError(f"lost transport: serial write failed ({exc})") from None
+            raise TransportError(f"lost transport: serial write failed ({untrusted(str(exc))})") from None
 
     def _recv(self, timeout: float) -> bytes:
         import serial
@@ -261,9 +298,9 @@ class SerialBackend(FramedBackend):
                 return b""
             data = os.read(self.ser.fileno(), 4096)
         except (serial.SerialException, OSError) as exc:
-            raise TransportError(f"lost transport: serial port {self.port} failed ({exc})") from None
+            raise TransportError(f"lost transport: serial port {untrusted(self.port)} failed ({untrusted(str(exc))})") from None
         if not data:
-            raise TransportError(f"lost transport: serial port {self.port} closed (the rig disconnected)")
+            raise TransportError(f"lost transport: serial port {untrusted(self.port)} closed (the rig disconnected)")
         return data
 
     def close(self) -> None:
@@ -281,15 +318,18 @@ def parse_serial_spec(spec: str) -> tuple[str, int]:
     body = spec[len("serial:"):]
     port, sep, baud_text = body.rpartition("@") if "@" in body else (body, "", "")
     if not port:
-        raise ParameterError(f"--backend {spec}: expected serial:PORT[@BAUD], e.g. serial:/dev/ttyACM0@921600")
+        raise ParameterError(f"--backend {untrusted(spec)}: expected serial:PORT[@BAUD], e.g. serial:/dev/ttyACM0@921600")
     if not sep:
         return port, DEFAULT_BAUD
     try:
+        if not (baud_text.isascii() and baud_text.isdigit()):  # no "1_0", no full-width digits
+            raise ValueError(baud_text)
         baud = int(baud_text)
     except ValueError:
-        raise ParameterError(f"--backend {spec}: BAUD must be a whole number of bits per second, got {baud_text!r}") from None
+        raise ParameterError(f"--backend {untrusted(spec)}: BAUD must be a whole number of bits per second, "
+                             f"got {untrusted(repr(baud_text))}") from None
     if not 1200 <= baud <= 20_000_000:
-        raise ParameterError(f"--backend {spec}: BAUD = {baud} is outside the allowed range [1200, 20000000]")
+        raise ParameterError(f"--backend {untrusted(spec)}: BAUD = {baud} is outside the allowed range [1200, 20000000]")
     return port, baud
 
 
@@ -302,11 +342,13 @@ def open_backend(spec: str, rig: Rig, *, fault=None, pre_step: float = 0.0) -> R
         return SimBackend(rig, fault=fault, pre_step=pre_step, lockstep=spec == "sim:lockstep")
     if fault is not None:
         raise ParameterError(f"--fault is injected by the simulated rig: use it with --backend sim or with "
-                             f"pamarm rig-emulator, not with --backend {spec}")
+                             f"pamarm rig-emulator, not with --backend {untrusted(spec)}")
     if spec.startswith("serial:"):
-        return SerialBackend(*parse_serial_spec(spec))
+        backend = SerialBackend(*parse_serial_spec(spec))
+        backend.check(rig.controller.sample_period)
+        return backend
     if spec.startswith("nidaqmx:") or spec.startswith("labjack:"):
         from pamarm.runtime.daq import open_daq_backend
 
         return open_daq_backend(spec, rig)
-    raise ParameterError(f"--backend {spec}: unknown backend; expected one of {BACKEND_FORMS}")
+    raise ParameterError(f"--backend {untrusted(spec)}: unknown backend; expected one of {BACKEND_FORMS}")

@@ -106,7 +106,7 @@ class DaqBackend(RigBackend):
     def _connect(self):
         raise NotImplementedError
 
-    def open(self, sample_period: float, command_timeout: float) -> None:
+    def open(self, sample_period: float, command_timeout: float, notify=None) -> None:
         self.period = sample_period
         self.driver = self._connect()
 
@@ -120,6 +120,10 @@ class DaqBackend(RigBackend):
         due = self.start_time + self.seq * self.period
         if due > deadline:
             return None
+        behind = int((time.monotonic() - due) / self.period)
+        if behind > 0:  # the host fell behind: sample now, under the current sample's number (skip, never burst)
+            self.seq += behind
+            due += behind * self.period
         sleep_until(due)
         try:
             volts = self.driver.read_inputs()

@@ -55,9 +55,10 @@ class Command:
 
 
 class RigBackend:
-    """A rig behind the runtime. The loop calls, in order: :meth:`open`, :meth:`start`, then per
-    sample :meth:`read` and :meth:`write`, and at the end :meth:`safe_state` (on a fault) and
-    :meth:`close` (always)."""
+    """A rig behind the runtime. ``pamarm run`` calls, in order: :meth:`prepare` (before the
+    handshake's clock starts), :meth:`open`, :meth:`start`, then per sample :meth:`read` (the loop
+    reads again with a deadline in the past to drain frames that are already there) and
+    :meth:`write`, and at the end :meth:`safe_state` (on a fault) and :meth:`close` (always)."""
 
     #: short name for logs ("sim", "serial:/dev/ttyACM0@921600", ...)
     name = "rig"
@@ -71,8 +72,13 @@ class RigBackend:
     #: last outputs), so the loop sends the safe command at the end of every run
     safe_on_stop = True
 
-    def open(self, sample_period: float, command_timeout: float) -> None:
-        """Connect and agree on the protocol (version handshake); raise :class:`RigError`."""
+    def prepare(self, sample_period: float | None = None) -> None:
+        """Get ready to answer at once: compile or load whatever the rig side runs in this process
+        (the simulated rig's plant). Nothing for a real rig."""
+
+    def open(self, sample_period: float, command_timeout: float, notify=None) -> None:
+        """Connect and agree on the protocol (version handshake); raise :class:`RigError`.
+        ``notify(line)``, if given, is told about a slow start (a rig that says it is starting)."""
         raise NotImplementedError
 
     def start(self) -> None:
@@ -80,8 +86,9 @@ class RigBackend:
         raise NotImplementedError
 
     def read(self, deadline: float) -> SensorFrame | None:
-        """The next sensor frame, waiting until ``deadline`` (monotonic) at most; None if none came.
-        Raises :class:`FrameError` on a corrupted frame and :class:`TransportError` on a lost link."""
+        """The next sensor frame, waiting until ``deadline`` (monotonic) at most; None if none came
+        (a deadline in the past: only a frame that is already there). Raises :class:`FrameError` on
+        a corrupted frame or an ERROR from the rig and :class:`TransportError` on a lost link."""
         raise NotImplementedError
 
     def write(self, seq: int, command: Command) -> None:

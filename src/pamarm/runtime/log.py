@@ -10,9 +10,12 @@ loop iteration. Rows are handed to the operating system (``write`` + ``flush``) 
 from __future__ import annotations
 
 import json
+import os
+import re
 from pathlib import Path
 
 from pamarm._files import OutputError
+from pamarm.runtime.text import untrusted
 from pamarm.sim import signals as S
 
 #: Rows reach the operating system at least this often [s of run time] (the issue allows 100 ms).
@@ -30,8 +33,49 @@ RUN_HEADER = ",".join(S.SIGNALS[S.INDEX[n]][2] for n, _ in RUN_COLUMNS)
 RUN_SCALES = tuple(S.SIGNALS[S.INDEX[n]][3] for n, _ in RUN_COLUMNS)
 RUN_FORMAT = ",".join(f for _, f in RUN_COLUMNS) + "\n"
 
-LOOP_HEADER = "seq,time_s,release_monotonic_s,lateness_us,period_us,compute_us,deadline_miss"
-LOOP_FORMAT = "%d,%.6f,%.6f,%.1f,%.1f,%.1f,%d\n"
+LOOP_HEADER = "seq,time_s,release_monotonic_s,lateness_us,period_us,compute_us,deadline_miss,skipped"
+LOOP_FORMAT = "%d,%.6f,%.6f,%.1f,%.1f,%.1f,%d,%d\n"
+
+#: the files of one run's log folder
+RUN_FILES = ("run.csv", "loop.csv", "summary.json", "config.toml")
+_OWN_TEMP = re.compile(r"^\.(run\.csv|loop\.csv|summary\.json|config\.toml)\..*\.tmp$")
+
+
+def prepare_log_dir(path: str | Path, overwrite: bool = False) -> Path:
+    """The ``--log`` folder, created if needed. A folder that is not empty is refused (an earlier
+    run's ``summary.json`` must never sit beside a new ``run.csv``) unless ``overwrite``, which
+    first removes an earlier run's files; a folder holding anything else is refused either way,
+    so that ``--overwrite`` never deletes a file ``pamarm run`` did not write."""
+    p = Path(path)
+    shown = untrusted(str(p))
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        entries = sorted(os.listdir(p))
+    except OSError as exc:
+        raise OutputError(f"--log {shown}: cannot create the directory ({exc.strerror or exc})") from None
+    if not os.access(p, os.W_OK):
+        raise OutputError(f"--log {shown}: the directory is not writable")
+    if not entries:
+        return p
+    names = ", ".join(untrusted(e, 40) for e in entries[:5]) + (", ..." if len(entries) > 5 else "")
+    if not overwrite:
+        raise OutputError(f"--log {shown}: the folder is not empty (it holds {names}); give --overwrite to replace "
+                          f"an earlier run's log there, or choose another folder")
+    foreign = [e for e in entries if not ((e in RUN_FILES and (p / e).is_file() and not (p / e).is_symlink())
+                                          or _OWN_TEMP.match(e))]
+    if foreign:
+        listed = ", ".join(untrusted(e, 40) for e in foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+        raise OutputError(f"--log {shown}: --overwrite replaces only an earlier run's log ({', '.join(RUN_FILES)}), "
+                          f"and the folder also holds {listed}; choose another folder")
+    for e in entries:
+        try:
+            (p / e).unlink()
+        except FileNotFoundError:
+            pass
+        except OSError as exc:
+            raise OutputError(f"--log {shown}: cannot remove the earlier {untrusted(e, 40)} "
+                              f"({exc.strerror or exc})") from None
+    return p
 
 
 class _Stream:
@@ -42,7 +86,7 @@ class _Stream:
         try:
             self.fh = open(path, "w", encoding="utf-8", buffering=1 << 16)
         except OSError as exc:
-            raise OutputError(f"--log {path}: cannot be written ({exc.strerror or exc})") from None
+            raise OutputError(f"--log {untrusted(str(path))}: cannot be written ({exc.strerror or exc})") from None
         self.pending: list[str] = []
 
     def add(self, line: str) -> None:
@@ -55,7 +99,7 @@ class _Stream:
                 self.pending.clear()
             self.fh.flush()
         except OSError as exc:
-            raise OutputError(f"--log {self.path}: cannot be written ({exc.strerror or exc})") from None
+            raise OutputError(f"--log {untrusted(str(self.path))}: cannot be written ({exc.strerror or exc})") from None
 
     def close(self) -> None:
         try:
@@ -75,8 +119,8 @@ class RunLog:
         self.run = _Stream(self.dir / "run.csv")
         self.loop = _Stream(self.dir / "loop.csv")
         self.run.add("# pamarm measured run (time zero is the step command)\n")
-        for key, value in metadata.items():
-            self.run.add(f"# {key}: {json.dumps(value) if not isinstance(value, str) else value}\n")
+        for key, value in metadata.items():  # values may come from outside (a port, a path): one escaped line each
+            self.run.add(f"# {key}: {json.dumps(value) if not isinstance(value, str) else untrusted(value, 4000)}\n")
         self.run.add(RUN_HEADER + "\n")
         self.loop.add(LOOP_HEADER + "\n")
         self.flush()
@@ -94,8 +138,8 @@ class RunLog:
             self._last_flush = t
 
     def event(self, text: str) -> None:
-        """A metadata line (e.g. the safe state and its reason), handed to the OS at once."""
-        self.run.add(f"# {text}\n")
+        """A metadata line (e.g. the safe state and its reason), escaped to one line, handed to the OS at once."""
+        self.run.add(f"# {untrusted(text, 4000)}\n")
         self.flush()
 
     def flush(self) -> None:

@@ -18,6 +18,7 @@ It serves one connection over a :class:`Link` (UDP for the ``sim`` backend, a ps
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import select
@@ -85,17 +86,20 @@ class Fault:
     @classmethod
     def parse(cls, text: str) -> "Fault":
         """``KIND@SECONDS[:VALUE]``, e.g. ``nan@0.2`` or ``delay@0.2:0.004``."""
+        from pamarm.runtime.text import untrusted
+
+        shown = untrusted(text, 60)
         kind, _, rest = text.partition("@")
         if kind not in FAULT_KINDS or not rest:
-            raise PamarmError(f"--fault {text}: expected KIND@SECONDS[:VALUE] with KIND one of {', '.join(FAULT_KINDS)}")
+            raise PamarmError(f"--fault {shown}: expected KIND@SECONDS[:VALUE] with KIND one of {', '.join(FAULT_KINDS)}")
         at, _, value = rest.partition(":")
         try:
             at_s = float(at)
             value_f = float(value) if value else 0.0
         except ValueError:
-            raise PamarmError(f"--fault {text}: SECONDS and VALUE must be numbers") from None
+            raise PamarmError(f"--fault {shown}: SECONDS and VALUE must be numbers") from None
         if not (math.isfinite(at_s) and math.isfinite(value_f)) or value_f < 0:
-            raise PamarmError(f"--fault {text}: SECONDS must be finite and VALUE finite and >= 0")
+            raise PamarmError(f"--fault {shown}: SECONDS must be finite and VALUE finite and >= 0")
         return cls(kind, at_s, value_f)
 
 
@@ -216,7 +220,10 @@ class RealtimePlant:
         self.decay_valve = math.exp(-rig.sim.dt / rig.pneumatics.valve_time_constant)
         self.map_voltage, self.map_yield = setup.map_voltage, setup.map_yield
         self.late_commands = 0
+        self.skipped_ticks = 0
         self.safe_entered = None
+        self.safe_outputs = None
+        self._pending: list[P.Message] = []  # messages read but not yet handled (a HELLO while sampling)
         # compile (or load from the cache) the plant functions now, not at the first sample
         warm = np.zeros(STATE_SIZE)
         warm[ST_P1] = warm[ST_P2] = warm[ST_PV1] = warm[ST_PV2] = self.patm
@@ -227,60 +234,88 @@ class RealtimePlant:
 
     # -- one connection ------------------------------------------------------------------------------
     def serve(self, *, hello_timeout: float = 30.0, pre_step: float = 0.0) -> str:
-        """Wait for HELLO, answer, wait for START, then run until STOP or the command timeout.
-        Returns why the connection ended."""
+        """One connection, as the protocol's rig side: answer every HELLO (a refusal is an ERROR
+        after the HELLO_ACK), wait for START, then sample until STOP, a safe COMMAND, a new HELLO
+        or the command timeout. Returns why the connection ended; the rig is then in its safe state
+        (latched: only a new HELLO and START re-arm it)."""
         deadline = time.monotonic() + hello_timeout
         command_timeout = None
-        while command_timeout is None:
-            if time.monotonic() > deadline:
-                return "no HELLO from the host"
-            for m in self.link.receive(min(deadline, time.monotonic() + 0.1)):
-                if m.type == P.HELLO and m.crc_ok:
-                    version, period_us, timeout_us = P.HELLO_PAYLOAD.unpack(m.payload)
-                    flags = (P.ACK_VELOCITY | (P.ACK_FLOAT64 if self.float64 else 0)
-                             | (P.ACK_LOCKSTEP if self.lockstep else 0))
-                    self.link.send(P.hello_ack(0, self.period, flags))
-                    if version != P.PROTOCOL_VERSION:
-                        self.link.send(P.encode(P.ERROR, 0, bytes([1]) + b"unsupported protocol version"))
-                        continue
-                    if abs(period_us - round(self.period * 1e6)) > 0:
-                        self.link.send(P.encode(P.ERROR, 0, bytes([2]) + b"sample period differs from the rig's"))
-                        continue
-                    command_timeout = timeout_us * 1e-6
         while True:
             if time.monotonic() > deadline:
-                return "no START from the host"
-            msgs = self.link.receive(min(deadline, time.monotonic() + 0.1))
-            if any(m.type == P.START and m.crc_ok for m in msgs):
-                break
-        return self._run(command_timeout, pre_step)
+                return "no HELLO from the host" if command_timeout is None else "no START from the host"
+            msgs, self._pending = (self._pending or self.link.receive(min(deadline, time.monotonic() + 0.1))), []
+            for m in msgs:
+                if not m.crc_ok:
+                    continue
+                if m.type == P.HELLO:
+                    command_timeout = self._answer_hello(m)
+                elif m.type == P.START and command_timeout is not None:
+                    return self._run(command_timeout, pre_step)
+                elif m.type == P.STOP:
+                    command_timeout = None  # STOP before START: back to waiting for HELLO
+
+    def _answer_hello(self, m: P.Message) -> float | None:
+        """HELLO_ACK (echoing the HELLO's sequence number), then an ERROR if the rig cannot serve
+        the HELLO; returns the command timeout [s], or None if refused."""
+        version, period_us, timeout_us = P.HELLO_PAYLOAD.unpack(m.payload)
+        flags = P.ACK_VELOCITY | (P.ACK_FLOAT64 if self.float64 else 0) | (P.ACK_LOCKSTEP if self.lockstep else 0)
+        self.link.send(P.hello_ack(m.seq, self.period, flags))
+        if version != P.PROTOCOL_VERSION or m.version != P.PROTOCOL_VERSION:
+            self.link.send(P.error(0, P.ERR_VERSION, f"protocol version {version} not supported; this rig speaks "
+                                                     f"version {P.PROTOCOL_VERSION}"))
+            return None
+        if period_us != round(self.period * 1e6):
+            self.link.send(P.error(0, P.ERR_PERIOD, f"sample period {period_us} us differs from the rig's "
+                                                    f"{round(self.period * 1e6)} us"))
+            return None
+        if timeout_us <= round(self.period * 1e6):
+            self.link.send(P.error(0, P.ERR_TIMEOUT_RANGE, f"command timeout {timeout_us} us is not longer than the "
+                                                           f"sample period {round(self.period * 1e6)} us"))
+            return None
+        return timeout_us * 1e-6
 
     def _run(self, command_timeout: float, pre_step: float) -> str:
+        """Sample on the rig's own clock until the connection ends (see :meth:`serve`).
+
+        Decisions of the protocol, as firmware should make them: the command timeout runs from
+        START and restarts at every valid COMMAND; a rig that falls behind its clock (this process
+        was not scheduled in time) steps its physics through the missed sample instants with the
+        held command and sends only the frame of the current instant, skipping sequence numbers
+        (never a burst of stale frames); once in its safe state it stops sampling."""
         setup, rig = self.setup, self.rig
         n_pre = int(round(pre_step / self.period))
         state = np.zeros(STATE_SIZE)
-        driver_state = np.zeros(DS_SIZE)
+        self._driver_state = np.zeros(DS_SIZE)
         p_init = setup.p_initial
         state[ST_THETA] = rig.task.initial_angle
         state[ST_P1] = state[ST_PV1] = self.patm + p_init[0]
         state[ST_P2] = state[ST_PV2] = self.patm + p_init[1]
-        ring = np.empty((self.delay + 1, 2))
-        ring[:, 0], ring[:, 1] = p_init[0], p_init[1]
+        self._ring = np.empty((self.delay + 1, 2))
+        self._ring[:, 0], self._ring[:, 1] = p_init[0], p_init[1]
         noise = setup.noise()
         if noise.shape[0]:
             noise = np.random.default_rng(rig.sensors.seed).standard_normal((setup.n_periods + n_pre + 2, noise.shape[1]))
         frame = np.zeros(FRAME_SIZE)
         held = (float(p_init[0]), float(p_init[1]), 0.0)
-        last_command_time = time.monotonic()
+        # a lockstep rig's physics stand still while it waits: it is held to a liveness limit, not the budget
+        silence = max(command_timeout, P.LOCKSTEP_TIMEOUT) if self.lockstep else command_timeout
         fault = self.fault
         frozen_values = None
         stale_frame = None
         crc_done = False
+        delayed: collections.deque = collections.deque()  # (release time, frame) of the delay fault
         start = time.monotonic()
+        last_command_time = start
         k = 0
         while True:
             tick = start + k * self.period
-            sleep_until(tick)
+            self._wait_until(tick, delayed)
+            if not self.lockstep:
+                behind = int((time.monotonic() - start) / self.period) - k
+                for _ in range(max(behind, 0)):  # fell behind its own clock: skip, never burst
+                    self._apply(state, k, held)
+                    k += 1
+                    self.skipped_ticks += 1
             t_step = (k - n_pre) * self.period
             faulty = fault is not None and t_step >= fault.at - 1e-12
             if faulty and fault.kind == "exit":
@@ -301,66 +336,104 @@ class RealtimePlant:
             if faulty and fault.kind == "crc" and not crc_done:
                 data = data[:-2] + bytes([data[-2] ^ 0xFF, data[-1]])
                 crc_done = True
-            if faulty and fault.kind == "delay":
-                sleep_until(time.monotonic() + (fault.value or 3 * self.period))
-            if not (faulty and fault.kind == "dropout"):
+            if faulty and fault.kind == "delay":  # transport latency: the frame leaves later, the clock keeps going
+                delayed.append((time.monotonic() + (fault.value or 3 * self.period), data))
+            elif not (faulty and fault.kind == "dropout"):
                 self.link.send(data)
             # wait for this sample's command until just before the next sample instant
             got = False
             next_tick = start + (k + 1) * self.period
-            wait_until = next_tick - self.guard if not self.lockstep else last_command_time + command_timeout
+            wait_until = next_tick - self.guard if not self.lockstep else last_command_time + silence
             while not got:
-                msgs = self.link.receive(wait_until)
-                if not msgs:
-                    break
-                for m in msgs:
+                msgs = self.link.receive(min(wait_until, delayed[0][0]) if delayed else wait_until)
+                self._flush(delayed)
+                for i, m in enumerate(msgs):
                     if not m.crc_ok:
                         continue
                     if m.type == P.STOP:
                         self._enter_safe("STOP from the host", held)
                         return "stopped by the host"
+                    if m.type == P.HELLO:  # the host restarted: safe state, then answer it as a new connection
+                        self._enter_safe("a new HELLO while sampling", held)
+                        self._pending = msgs[i:]
+                        return "a new HELLO while sampling (the host restarted)"
                     if m.type == P.COMMAND:
                         p1, p2, brake, safe = P.decode_command(m.payload)
-                        held = (p1, p2, brake)
                         last_command_time = time.monotonic()
                         if safe:
-                            self.safe_entered = self.safe_entered or "safe command from the host"
+                            self._enter_safe("safe command from the host", (p1, p2, brake), brake)
+                            return "safe command from the host"
+                        held = (p1, p2, brake)
                         if m.seq >= k:
                             got = True
+                if time.monotonic() >= wait_until:
+                    break
             if got and self.lockstep and time.monotonic() > next_tick - self.guard:
                 start += time.monotonic() - (next_tick - self.guard)  # lockstep: the clock waits for the host
             if not got:
                 self.late_commands += 1
-                if time.monotonic() - last_command_time > command_timeout:
+                if time.monotonic() - last_command_time > silence:
                     self._enter_safe("command timeout", held)
-                    self.link.send(P.encode(P.ERROR, k, bytes([3]) + (
-                        f"command timeout: no command for {command_timeout * 1e3:g} ms; the rig is in its safe state"
-                    ).encode()))
+                    self.link.send(P.error(k, P.ERR_COMMAND_TIMEOUT, (
+                        f"command timeout: no command for {silence * 1e3:g} ms; the rig is in its safe state "
+                        f"until a new HELLO")))
                     return "command timeout: the host stopped sending commands"
-            # apply: dead-time ring of pressure commands (clipped by the valve), coil drive map
-            slot = k % (self.delay + 1)
-            ring[slot, 0], ring[slot, 1] = held[0], held[1]
-            late = (k - self.delay) % (self.delay + 1)
-            valve_in1 = self.patm + min(max(ring[late, 0], 0.0), self.pmax)
-            valve_in2 = self.patm + min(max(ring[late, 1], 0.0), self.pmax)
-            yield_cmd = interp_map(held[2], self.map_voltage, self.map_yield)
-            advance(self.pp, self.table, state, valve_in1, valve_in2, yield_cmd, self.n_sub, self.decay_valve,
-                    self.driver, driver_state)
+            self._apply(state, k, held)
             k += 1
 
-    def _enter_safe(self, reason: str, held) -> None:
+    def _apply(self, state, k: int, held) -> None:
+        """Step the physics through sample period ``k`` with the held command: the dead-time ring of
+        pressure commands (clipped by the valve), the coil drive map, the plant."""
+        ring = self._ring
+        slot = k % (self.delay + 1)
+        ring[slot, 0], ring[slot, 1] = held[0], held[1]
+        late = (k - self.delay) % (self.delay + 1)
+        valve_in1 = self.patm + min(max(ring[late, 0], 0.0), self.pmax)
+        valve_in2 = self.patm + min(max(ring[late, 1], 0.0), self.pmax)
+        yield_cmd = interp_map(held[2], self.map_voltage, self.map_yield)
+        advance(self.pp, self.table, state, valve_in1, valve_in2, yield_cmd, self.n_sub, self.decay_valve,
+                self.driver, self._driver_state)
+
+    def _wait_until(self, when: float, delayed) -> None:
+        """Sleep until ``when``, sending the delay fault's frames as they come due."""
+        while True:
+            self._flush(delayed)
+            if time.monotonic() >= when:
+                return
+            sleep_until(min(when, delayed[0][0]) if delayed else when)
+
+    def _flush(self, delayed) -> None:
+        now = time.monotonic()
+        while delayed and delayed[0][0] <= now:
+            self.link.send(delayed.popleft()[1])
+
+    def _enter_safe(self, reason: str, held, brake: float | None = None) -> None:
+        """The rig's own safe state (latched until a new HELLO): valves hold the last commanded
+        pressures, the brake at its full-scale command (``brake.max_voltage``), or the values of
+        the host's safe command."""
         self.safe_entered = self.safe_entered or reason
+        self.safe_outputs = (held[0], held[1], self.rig.brake.max_voltage if brake is None else brake)
+
+    def describe_safe_state(self) -> str:
+        if self.safe_entered is None:
+            return ""
+        p1, p2, brake = self.safe_outputs
+        return (f"{self.safe_entered} (valves hold {p1 / 1e3:.1f}/{p2 / 1e3:.1f} kPa, brake {brake:.2f} V)")
 
 
-def serve_udp(rig: Rig, sock: socket.socket, host_port: int, fault: Fault | None = None, pre_step: float = 0.0,
-              lockstep: bool = False) -> None:
-    """Entry point of the ``sim`` backend's rig process: serve one connection on ``sock`` (bound on
-    127.0.0.1 by the parent) to the host's UDP port."""
+def serve_udp(plant: RealtimePlant, sock: socket.socket, host_port: int, pre_step: float = 0.0) -> None:
+    """Entry point of the ``sim`` backend's rig process (forked from the host, with ``plant``
+    already built and its code compiled): serve one connection on ``sock`` (bound on 127.0.0.1 by
+    the parent) to the host's UDP port."""
     import signal
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's: it stops this rig with STOP
+    # Ctrl-C, SIGTERM and SIGHUP are the host's: it stops this rig with STOP (or, if it dies, the
+    # rig's own command timeout does)
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.SIG_IGN)
     link = UdpLink(sock, ("127.0.0.1", host_port))
+    plant.link = link
     try:
-        RealtimePlant(rig, link, fault=fault, float64=True, lockstep=lockstep).serve(pre_step=pre_step)
+        plant.serve(pre_step=pre_step)
     finally:
         link.close()

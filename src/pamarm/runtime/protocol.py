@@ -1,11 +1,11 @@
 """The pamarm rig protocol: framed binary messages between the host loop and a rig.
 
 The same frames travel over a serial line (a microcontroller, or ``pamarm rig-emulator`` on a
-pseudo-terminal) and, one frame per datagram, over UDP to the simulated rig. The README's section
-"On the rig: real-time runtime" is the specification firmware is written against; this module is
-its reference implementation.
+pseudo-terminal) and, one frame per datagram, over UDP to the simulated rig. ``docs/serial_protocol.md``
+is the specification firmware is written against (with a checklist of what a rig must do); this
+module is its reference implementation, and each decision the document states is marked here too.
 
-Frame (little-endian)::
+Frame (every multi-byte field little-endian, the CRC included: low byte first)::
 
     offset  size  field
     0       2     sync bytes 0xA5 0x5A
@@ -14,11 +14,13 @@ Frame (little-endian)::
     4       4     sequence number, uint32
     8       1     payload length N (0..255)
     9       N     payload
-    9+N     2     CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) of bytes 2 .. 8+N
+    9+N     2     CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) of bytes 2 .. 8+N, uint16 little-endian
 
 A receiver hunts for the sync bytes and takes a header as a frame only if its version is 1..15 and
-its length is one its type allows (so it resynchronises after garbage); a frame whose CRC does not
-match is reported (never silently used).
+its length is one its type allows (so it resynchronises after garbage, and an unknown type is
+garbage); a frame whose CRC does not match is reported (never silently used). A frame with a
+matching CRC but a version other than PROTOCOL_VERSION is *malformed*: a rig that changes its
+protocol mid-run is a fault, which a receiver that discarded such frames would hide.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ PROTOCOL_VERSION = 1
 SYNC = b"\xa5\x5a"
 HEADER = struct.Struct("<2sBBIB")  # sync, version, type, seq, length
 HEADER_SIZE = HEADER.size  # 9
-CRC = struct.Struct("<H")
+CRC = struct.Struct("<H")  # the CRC is sent little-endian like every other field: low byte first
 MAX_PAYLOAD = 255
 
 # message types
@@ -42,7 +44,7 @@ START = 0x03  # host -> rig: empty; the rig starts sampling with seq 0
 STOP = 0x04  # host -> rig: empty; the rig enters its safe state and waits for a new HELLO
 SENSOR = 0x10  # rig -> host: u32 time [us], 6 x f32 (angle, velocity, 2 forces, 2 pressures)
 COMMAND = 0x20  # host -> rig: 3 x f32 (p_flexor, p_extensor [Pa gauge], brake [V]), u8 flags (bit 0: safe state)
-ERROR = 0x7F  # rig -> host: u8 code, UTF-8 text
+ERROR = 0x7F  # rig -> host: u8 code, UTF-8 text (untrusted: escaped before it is shown or logged)
 
 TYPE_NAMES = {HELLO: "HELLO", HELLO_ACK: "HELLO_ACK", START: "START", STOP: "STOP", SENSOR: "SENSOR",
               COMMAND: "COMMAND", ERROR: "ERROR"}
@@ -55,7 +57,29 @@ COMMAND_PAYLOAD = struct.Struct("<3fB")
 ACK_VELOCITY = 0x01
 ACK_FLOAT64 = 0x02
 ACK_LOCKSTEP = 0x04  # the rig waits for each command before it steps (an emulator, never real hardware)
+#: s either side of a lockstep connection waits for the other before giving up. A lockstep rig's
+#: physics stand still while it waits, so a stall of either process endangers nothing: it is held
+#: to this liveness limit instead of the hazard budget (``safety.frame_timeout``, ``command_timeout``)
+LOCKSTEP_TIMEOUT = 2.0
 COMMAND_SAFE = 0x01
+
+# sequence numbers of the messages that are not samples (a receiver must not rely on them):
+# HELLO counts the host's HELLOs of one handshake from 0 (resends included), HELLO_ACK echoes the
+# HELLO it answers, START and STOP are 0, ERROR carries the rig's current sample number (0 before
+# START), a COMMAND the SENSOR frame it answers, or SAFE_SEQ for a safe command
+SAFE_SEQ = 0xFFFFFFFF
+
+# ERROR codes. 1-6 are defined here; 7-127 are reserved for later versions; 128-255 are the
+# firmware's own (shown with their number and the rig's text). Codes are shown in decimal.
+ERR_VERSION = 1  # handshake: the rig cannot serve the HELLO's protocol version
+ERR_PERIOD = 2  # handshake: the rig cannot sample at the HELLO's sample period
+ERR_COMMAND_TIMEOUT = 3  # running: no COMMAND for the command timeout; the rig is in its safe state (latched)
+ERR_RIG_FAULT = 4  # any time: the rig detected a fault of its own (sensor, driver, supply); it is in its safe state
+ERR_TIMEOUT_RANGE = 5  # handshake: the rig cannot honour the HELLO's command timeout (too short or too long for it)
+ERR_STARTING = 6  # handshake: the rig is still starting (booting, calibrating); the host keeps waiting
+ERROR_NAMES = {ERR_VERSION: "protocol version not supported", ERR_PERIOD: "sample period differs",
+               ERR_COMMAND_TIMEOUT: "command timeout", ERR_RIG_FAULT: "rig fault",
+               ERR_TIMEOUT_RANGE: "command timeout not supported", ERR_STARTING: "starting"}
 
 #: allowed payload lengths per message type: a header announcing anything else is not a frame
 PAYLOAD_SIZES = {
@@ -135,6 +159,22 @@ class FrameParser:
 
 # payload builders ------------------------------------------------------------------------------
 
+def error(seq: int, code: int, text: str) -> bytes:
+    """ERROR frame: u8 code and UTF-8 text, cut to fit the 255-byte payload."""
+    return encode(ERROR, seq, bytes([code]) + text.encode("utf-8")[: MAX_PAYLOAD - 1])
+
+
+def describe_error(payload: bytes) -> str:
+    """An ERROR payload as one safe line: ``error 3 (command timeout): TEXT``, the code in decimal,
+    its name when the protocol defines it, the rig's text escaped (:func:`pamarm.runtime.text.untrusted`)."""
+    from pamarm.runtime.text import untrusted
+
+    code = payload[0] if payload else 0
+    name = ERROR_NAMES.get(code, "reserved" if code < 128 else "firmware-specific")
+    text = untrusted(payload[1:])
+    return f"error {code} ({name})" + (f": {text}" if text else "")
+
+
 def hello(seq: int, sample_period: float, command_timeout: float) -> bytes:
     return encode(HELLO, seq, HELLO_PAYLOAD.pack(PROTOCOL_VERSION, round(sample_period * 1e6),
                                                   round(command_timeout * 1e6)))
@@ -152,6 +192,7 @@ def sensor(seq: int, time_us: int, values, *, float64: bool = False) -> bytes:
 
 
 def command(seq: int, p_flexor: float, p_extensor: float, brake: float, safe: bool = False) -> bytes:
+    """COMMAND frame answering SENSOR ``seq`` (a safe command: ``SAFE_SEQ`` and ``safe=True``)."""
     return encode(COMMAND, seq, COMMAND_PAYLOAD.pack(p_flexor, p_extensor, brake, COMMAND_SAFE if safe else 0))
 
 

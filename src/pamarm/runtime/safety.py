@@ -1,25 +1,86 @@
-"""Safety of the real-time loop: sensor-frame checks, command limits and the safe state.
+"""Safety of the real-time loop: the hazard budget, sensor-frame checks, command limits and the safe state.
 
-All limits come from the rig file's ``[safety]`` section (:class:`pamarm.params.SafetyParams`).
+All limits come from the rig file's ``[safety]`` section (:class:`pamarm.params.SafetyParams`); its
+timing defaults come from :func:`hazard_budget`, derived in the rig's README.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
-from pamarm.params import DEG, ParameterError, Rig
+from pamarm.params import DEG, Rig
 from pamarm.runtime.interface import Command, SensorFrame
 
 CHANNELS = ("angle", "force_flexor", "force_extensor", "pressure_flexor", "pressure_extensor")
+
+#: time for a first-order lag to reach 95 % of a step: 3 time constants
+SETTLED_LAGS = 3.0
+
+
+@dataclass(frozen=True)
+class HazardBudget:
+    """How long the rig may go without a fresh sensor frame or a fresh command before anything
+    unsafe can happen (the derivation is in the rig's README, "Hazard budget").
+
+    A fault that begins while the rig is unsupervised can at most set the arm swinging: in a
+    quarter of its natural period the arm turns its stored (elastic and gravitational) energy into
+    speed. The safe state must therefore be fully in force within a quarter period of the fault's
+    onset: the budget is ``quarter_period - reaction``, where the reaction is the slower of the
+    brake reaching 95 % of its torque (three coil lags) and the valves reaching their safe state
+    (nothing to do when they hold; the dead time plus three lags when they vent)."""
+
+    natural_period: float  # s, 2 pi sqrt(I / (S_d + gravity's stiffness at the target))
+    brake_reaction: float  # s, 3 tau_c
+    valve_reaction: float  # s, 0 (hold) or L_v + 3 tau_v (vent)
+    budget: float  # s, natural_period / 4 - max(brake_reaction, valve_reaction)
+
+    @property
+    def quarter_period(self) -> float:
+        return self.natural_period / 4.0
+
+
+def hazard_budget(rig: Rig) -> HazardBudget:
+    """The hazard budget of ``rig`` at its task (see :class:`HazardBudget`)."""
+    stiffness = rig.task.stiffness + rig.gravity_moment * math.cos(rig.task.target)
+    period = 2.0 * math.pi * math.sqrt(rig.inertia / stiffness) if stiffness > 0 else math.inf
+    brake = SETTLED_LAGS * rig.brake.coil_time_constant
+    p = rig.pneumatics
+    valves = 0.0 if rig.safety.safe_valves == "hold" else p.valve_dead_time + SETTLED_LAGS * p.valve_time_constant
+    return HazardBudget(period, brake, valves, period / 4.0 - max(brake, valves))
+
+
+def budget_warnings(rig: Rig, sample_period: float) -> list[str]:
+    """What in the ``[safety]`` section lets the safe state come later than the hazard budget
+    allows (one line each; the run goes on, the user decides)."""
+    b = hazard_budget(rig)
+    s = rig.safety
+    out = []
+    checks = (
+        ("safety.command_timeout", s.command_timeout + sample_period, f"{s.command_timeout * 1e3:g} ms"),
+        (f"safety.{'strict_' if s.profile == 'strict' else ''}frame_timeout", s.watchdog_timeout + sample_period,
+         f"{s.watchdog_timeout * 1e3:g} ms"),
+        (f"safety.{'strict_' if s.profile == 'strict' else ''}max_deadline_misses", s.watchdog_misses * sample_period,
+         f"{s.watchdog_misses} samples = {s.watchdog_misses * sample_period * 1e3:g} ms"),
+    )
+    for key, reaction, shown in checks:
+        if reaction > b.budget + 1e-12:
+            out.append(f"{key} = {shown} lets the safe state come later than this rig's hazard budget of "
+                       f"{b.budget * 1e3:.1f} ms (a quarter of the arm's {b.natural_period * 1e3:.0f} ms period minus "
+                       f"{max(b.brake_reaction, b.valve_reaction) * 1e3:.0f} ms for the safe state to act)")
+    return out
 
 
 class Watchdog:
     """Checks every sensor frame; :meth:`check` returns None or the reason to enter the safe state."""
 
-    def __init__(self, rig: Rig, sample_period: float, use_rig_velocity: bool):
+    def __init__(self, rig: Rig, sample_period: float, use_rig_velocity: bool, allow_skips: bool | None = None):
         s, a = rig.safety, rig.arm
         self.period = sample_period
         self.use_rig_velocity = use_rig_velocity
+        # the budget profile survives skipped sequence numbers (a rig that fell behind its clock, or
+        # frames the loop skipped after a stall of its own); the strict profile trips on them
+        self.allow_skips = s.profile == "budget" if allow_skips is None else allow_skips
         self.angle_lo = a.angle_min - s.angle_margin
         self.angle_hi = a.angle_max + s.angle_margin
         self.force_max = s.max_force_reading
@@ -30,10 +91,13 @@ class Watchdog:
         self._last_time = None
 
     def check(self, frame: SensorFrame, expected_seq: int) -> str | None:
+        """None if ``frame`` may be used as the next frame (sequence ``expected_seq`` or, in the
+        budget profile, a later one), else the reason to enter the safe state."""
         if frame.seq != expected_seq:
             if frame.seq < expected_seq:
                 return f"stale sensor frame: sequence {frame.seq} again, expected {expected_seq}"
-            return f"missing sensor frame: sequence {frame.seq} arrived, expected {expected_seq}"
+            if not self.allow_skips:
+                return f"missing sensor frame: sequence {frame.seq} arrived, expected {expected_seq}"
         if self._last_time is not None and frame.time <= self._last_time:
             return f"stale sensor frame: rig time {frame.time:.6f} s did not advance (sequence {frame.seq})"
         self._last_time = frame.time
