@@ -215,3 +215,84 @@ def test_killed_host_leaves_a_readable_log(tmp_path):
     last_release = float(loop[-1].split(",")[2])
     # rows reach the OS every 50 ms; allow for the machine's scheduling delays on top
     assert killed_at - last_release < 0.5
+
+
+def test_sigterm_drives_the_safe_state_and_completes_the_log_and_summary(tmp_path):
+    """What a service manager, `timeout` or `kill` sends: the safe command reaches the rig, then
+    STOP; the reason is logged; summary.json is written; exit 128 + 15."""
+    from pamarm.io.measured import load_measured_run
+
+    emu = Emulator("--rate", "100", *RELAXED)
+    host = subprocess.Popen([*PAMARM, "run", "--backend", f"serial:{emu.port}", "--rate", "100", "--duration", "20",
+                             "--json", "--log", str(tmp_path), *RELAXED], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    wait_for_rows(tmp_path / "run.csv", 60)
+    host.send_signal(signal.SIGTERM)
+    out, err = host.communicate(timeout=20)
+    emu_err = emu.finish()
+    assert host.returncode == 143, err
+    assert "Traceback" not in err
+    s = json.loads(out)
+    assert s["safe_state"] == "interrupted (SIGTERM)" and s["complete"] is False
+    assert s["safe_state_latency_us"] <= 10000 and s["overshoot_deg"] is None
+    assert "pamarm: safe state at t = " in err and "interrupted (SIGTERM)" in err
+    # the rig got the safe command: valves hold, brake at the safe 5 V
+    assert ("connection 1 ended: safe command from the host; the rig is in its safe state (valves hold 196.1/70.8 "
+            "kPa, brake 5.00 V)") in emu_err
+    assert json.loads((tmp_path / "summary.json").read_text()) == s
+    text = (tmp_path / "run.csv").read_text()
+    assert "# safe state at t = " in text and "interrupted (SIGTERM)" in text
+    assert text.splitlines()[-1].startswith("# summary: ")
+    run = load_measured_run(tmp_path / "run.csv")
+    assert len(run) >= 50 and len((tmp_path / "loop.csv").read_text().splitlines()) == len(run) + 1
+
+
+def test_sighup_ends_a_run_as_ctrl_c_does(tmp_path):
+    proc = subprocess.Popen([*PAMARM, "run", "--backend", "sim", "--duration", "20", "--json", "--log", str(tmp_path),
+                             *RELAXED], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for_rows(tmp_path / "run.csv", 300)
+    proc.send_signal(signal.SIGHUP)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 129, err
+    s = json.loads(out)
+    assert s["safe_state"] == "interrupted (SIGHUP)"
+    assert json.loads((tmp_path / "summary.json").read_text())["safe_state"] == "interrupted (SIGHUP)"
+
+
+def test_the_rig_s_command_timeout_latches_until_a_new_hello(tmp_path):
+    """The emulator, as firmware must: no command for the command timeout -> ERROR 3 and its safe
+    state, no more frames, commands ignored; a new HELLO re-arms it; a HELLO while sampling is a
+    restart (safe state, then the handshake)."""
+    from pamarm.runtime.backends import SerialBackend
+    from pamarm.runtime.interface import Command, FrameError
+
+    emu = Emulator("--rate", "100", "--connections", "3")
+    backend = SerialBackend(emu.port)
+    cmd = Command(1e5, 1e5, 0.0)
+    try:
+        backend.open(0.01, 0.05)
+        backend.start()
+        for k in range(5):
+            frame = backend.read(time.monotonic() + 2.0)
+            assert frame is not None and frame.seq == k
+            backend.write(k, cmd)
+        with pytest.raises(FrameError, match=r"the rig reported error 3 \(command timeout\)"):
+            end = time.monotonic() + 2.0
+            while time.monotonic() < end:  # the frames keep coming until the rig's timeout
+                backend.read(end)
+        backend.write(5, cmd)  # too late: latched
+        assert backend.read(time.monotonic() + 0.3) is None  # it stopped sampling
+        backend.open(0.01, 0.05)  # re-armed by a new HELLO
+        backend.start()
+        assert backend.read(time.monotonic() + 2.0).seq == 0
+        backend.write(0, cmd)
+        backend.open(0.01, 0.5)  # a HELLO while sampling: the rig restarts
+        backend.start()
+        frame = backend.read(time.monotonic() + 2.0)
+        assert frame is not None and frame.seq == 0
+    finally:
+        backend.close()
+    err = emu.finish()
+    assert "connection 1 ended: command timeout" in err and "brake 5.00 V" in err
+    assert "connection 2 ended: a new HELLO while sampling" in err
+    assert "connection 3 ended: stopped by the host" in err

@@ -84,7 +84,7 @@ def run(args) -> int:
             why = plant.serve(hello_timeout=args.wait, pre_step=args.settle)
             safe = plant.describe_safe_state()
             sys.stderr.write(f"pamarm rig-emulator: connection {i + 1} ended: {why}"
-                             f"{f'; rig safe state: {safe}' if safe else ''}; "
+                             f"{f'; the rig is in its safe state ({safe})' if safe else ''}; "
                              f"{plant.late_commands} late commands, {plant.skipped_ticks} skipped samples\n")
             plant.safe_entered = None
             plant.late_commands = 0

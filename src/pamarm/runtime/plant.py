@@ -415,10 +415,11 @@ class RealtimePlant:
         self.safe_outputs = (held[0], held[1], self.rig.brake.max_voltage if brake is None else brake)
 
     def describe_safe_state(self) -> str:
+        """The rig's safe outputs, e.g. "valves hold 196.1/70.8 kPa, brake 5.00 V" ("" if not safe)."""
         if self.safe_entered is None:
             return ""
         p1, p2, brake = self.safe_outputs
-        return (f"{self.safe_entered} (valves hold {p1 / 1e3:.1f}/{p2 / 1e3:.1f} kPa, brake {brake:.2f} V)")
+        return f"valves hold {p1 / 1e3:.1f}/{p2 / 1e3:.1f} kPa, brake {brake:.2f} V"
 
 
 def serve_udp(plant: RealtimePlant, sock: socket.socket, host_port: int, pre_step: float = 0.0) -> None:
