@@ -16,8 +16,10 @@ from pamarm.io.measured import load_measured_run
 from pamarm.runtime import protocol as P
 
 PAMARM = [sys.executable, "-m", "pamarm.cli"]
-# 10 Hz: the rig's command timeout must be longer than the 100 ms period
-SLOW = ["--rate", "10", "--set", "safety.command_timeout=0.5", "--set", "safety.max_deadline_misses=9"]
+# 10 Hz: the rig's command timeout must be longer than the 100 ms period; the frame timeout is
+# relaxed because the firmware is a thread of this (possibly descheduled) test process
+SLOW = ["--rate", "10", "--set", "safety.command_timeout=0.5", "--set", "safety.max_deadline_misses=9",
+        "--set", "safety.frame_timeout=0.9"]
 HOSTILE = "boom\n# backend: forged\n# injected: 1\r\x1b[2J\x1b[31mred\x00nul\u2028sep\u202eevil"
 
 

@@ -99,3 +99,27 @@ def test_a_babbling_rig_cannot_hold_the_loop_past_its_deadline():
         start = time.monotonic()
         assert backend.read(start + 0.01) is None
         assert time.monotonic() - start < 0.5
+
+
+def test_the_protocol_document_s_worked_examples_are_what_the_reference_implementation_sends():
+    """docs/serial_protocol.md is what firmware is written from: its example bytes must be exact."""
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "serial_protocol.md").read_text()
+    examples = [
+        P.encode(P.START, 0), P.encode(P.STOP, 0), P.hello(0, 1e-3, 0.09), P.hello_ack(0, 1e-3, P.ACK_VELOCITY),
+        P.sensor(7, 7000, [1.0, 0.5, 100.0, 90.0, 196137.0, 70819.0]), P.command(7, 196137.0, 70819.0, 2.5),
+        P.command(P.SAFE_SEQ, 196137.0, 70819.0, 5.0, True), P.error(1234, P.ERR_COMMAND_TIMEOUT, "command timeout"),
+    ]
+    for frame in examples:
+        assert f"`{frame.hex(' ')}`" in doc, frame.hex(" ")
+        assert struct.unpack("<H", frame[-2:])[0] == P.crc16(frame[2:-2])  # the CRC is sent low byte first
+    for code, name in P.ERROR_NAMES.items():
+        assert f"| {code} | {name} |" in doc, name
+
+
+def test_error_codes_are_shown_in_decimal_with_their_name_and_the_text_escaped():
+    assert P.describe_error(bytes([200]) + b"pump\nfault") == "error 200 (firmware-specific): pump\\nfault"
+    assert P.describe_error(bytes([3]) + b"no command") == "error 3 (command timeout): no command"
+    assert P.describe_error(bytes([42])) == "error 42 (reserved)"
+    assert P.describe_error(bytes([6]) + b"\x1b[2Jboot") == "error 6 (starting): \\x1b[2Jboot"
