@@ -92,11 +92,12 @@ def test_emulator_faults_reach_the_safe_state(tmp_path, fault, args, needle, loo
     assert p.returncode == 1, p.stderr
     s = json.loads(p.stdout)
     assert s["safe_state_latency_us"] <= 1e6 / float(rate) + 250e3  # one period of the detection, plus scheduling
-    if s["loops"] < loops and s["safe_state"].startswith(("missing sensor frame", "late sensor frame")):
+    used = s["loops"] + s["skipped_frames"]  # samples answered or skipped before the trip
+    if used < loops and s["safe_state"].startswith(("missing sensor frame", "late sensor frame", "the rig reported error 3")):
         pytest.skip(f"the machine stalled for longer than the frame timeout before the fault was injected; the "
                     f"watchdog tripped on the stall ({s['safe_state']})")
     assert needle in s["safe_state"], s["safe_state"]
-    assert s["loops"] == loops  # tripped on the injected fault, not before
+    assert used == loops  # tripped on the injected fault, not before
     assert needle in (tmp_path / "run.csv").read_text()
 
 

@@ -58,7 +58,7 @@ def run(args) -> int:
     from pamarm.params import ParameterError
     from pamarm.runtime.plant import Fault, FdLink, RealtimePlant
 
-    rig = rig_for_run(args)
+    rig = rig_for_run(args, host=False)  # the command timeout comes from the host's HELLO
     if args.connections < 1:
         raise ParameterError(f"--connections {args.connections}: must be at least 1")
     fault = Fault.parse(args.fault) if args.fault else None

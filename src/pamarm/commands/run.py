@@ -49,9 +49,9 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def rig_for_run(args):
+def rig_for_run(args, host: bool = True):
     """The rig of the command line with ``--rate`` applied (the sim step must divide the period),
-    checked for what a real-time run needs."""
+    checked for what a real-time run needs (``host``: the command timeout the host will send)."""
     from pamarm.params import ParameterError
 
     rig = rig_from_args(args)
@@ -60,7 +60,7 @@ def rig_for_run(args):
             raise ParameterError(f"--rate {args.rate:g}: the control rate must be in [1, 20000] Hz")
         rig = rig.replace(controller={"sample_period": 1.0 / args.rate})
     period = rig.controller.sample_period
-    if rig.safety.command_timeout <= period:
+    if host and rig.safety.command_timeout <= period:
         raise ParameterError(
             f"safety.command_timeout = {rig.safety.command_timeout:g} s must be longer than the sample period "
             f"{period:g} s: the rig would time out between two commands")
