@@ -121,6 +121,16 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for name, rows in results.items():
         summarise(name, rows, bare_p99)
+    real = [r for r in results["sim"] if r["complete"]]
+    if real:
+        rel = lambda k: max(abs(r[k] - sim[k]) / abs(sim[k]) for r in real)  # noqa: E731
+        ab = lambda k: max(abs(r[k] - sim[k]) for r in real)  # noqa: E731
+        print(f"\nsim (real time) against pamarm simulate, worst over the {len(real)} complete runs (documented "
+              f"tolerance: J_v, J_e 5 %, overshoot and final angle 1.5 deg): J_v {rel('speed_integral_rad'):.2%}, "
+              f"J_e {rel('difference_area_rad_s'):.2%}, overshoot {ab('overshoot_deg'):.3f} deg, final angle "
+              f"{ab('final_angle_deg'):.3f} deg; skipped by the rig itself: median "
+              f"{statistics.median(r['rig_skipped_frames'] for r in real):.0f} of "
+              f"{statistics.median(r['skipped_frames'] for r in real):.0f} skipped")
     lock = [r for r in results["sim:lockstep"] if r["complete"]]
     if lock:
         print("\nlockstep against pamarm simulate (largest relative difference over the complete runs):")

@@ -133,7 +133,8 @@ class RunReport:
     late_frames: int
     data: np.ndarray  # rows x RUN_COLUMNS (SI), time zero at the step command; one row per answered frame
     interrupted: bool = False
-    skipped_frames: int = 0
+    skipped_frames: int = 0  # samples left unanswered (frames skipped by the loop, and numbers the rig skipped)
+    rig_skipped_frames: int = 0  # of those, sequence numbers the rig itself never sent
     frame_age_max_us: float | None = None
     safe_state_at_s: float | None = None
     complete: bool = False
@@ -150,6 +151,7 @@ class RunReport:
             "deadline_misses": self.deadline_misses,
             "late_frames": self.late_frames,
             "skipped_frames": self.skipped_frames,
+            "rig_skipped_frames": self.rig_skipped_frames,
             "frame_age_max_us": self.frame_age_max_us,
             "period_jitter_p50_us": self.period_jitter_us[0],
             "period_jitter_p99_us": self.period_jitter_us[1],
@@ -289,7 +291,7 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
     safe_latency = None
     safe_at = None
     interrupted = False
-    misses = misses_in_row = late_frames = skipped_total = 0
+    misses = misses_in_row = late_frames = skipped_total = rig_skipped = 0
     frame_age_max = 0.0
     previous_angle = math.nan
     previous_seq = -1
@@ -381,6 +383,7 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                 reason = watchdog.check(f, expected)
                 if reason is not None:
                     break
+                rig_skipped += f.seq - expected  # numbers the rig itself skipped (it fell behind its clock)
                 expected = f.seq + 1
             if reason is not None:
                 trip(reason, time.monotonic())
@@ -494,6 +497,7 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
         data=data[:n],
         interrupted=interrupted,
         skipped_frames=skipped_total,
+        rig_skipped_frames=rig_skipped,
         frame_age_max_us=round(frame_age_max * 1e6, 1) if n > 1 else None,
         safe_state_at_s=None if safe_at is None else round(safe_at, 6),
         complete=bool(complete),
