@@ -25,7 +25,7 @@ import time
 
 FAULTS = ("dropout", "nan", "frozen", "stale", "crc", "delay", "range", "exit", "killed")
 FROZEN_FRAMES = 50
-DELAY = 0.2  # s: beyond the 90 ms budget
+DELAY = 0.2  # s: beyond the 80 ms frame timeout and the 96.6 ms hazard budget
 
 
 def burn() -> None:

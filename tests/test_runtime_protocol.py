@@ -107,7 +107,7 @@ def test_the_protocol_document_s_worked_examples_are_what_the_reference_implemen
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "serial_protocol.md").read_text()
     examples = [
-        P.encode(P.START, 0), P.encode(P.STOP, 0), P.hello(0, 1e-3, 0.09), P.hello_ack(0, 1e-3, P.ACK_VELOCITY),
+        P.encode(P.START, 0), P.encode(P.STOP, 0), P.hello(0, 1e-3, 0.08), P.hello_ack(0, 1e-3, P.ACK_VELOCITY),
         P.sensor(7, 7000, [1.0, 0.5, 100.0, 90.0, 196137.0, 70819.0]), P.command(7, 196137.0, 70819.0, 2.5),
         P.command(P.SAFE_SEQ, 196137.0, 70819.0, 5.0, True), P.error(1234, P.ERR_COMMAND_TIMEOUT, "command timeout"),
     ]

@@ -74,7 +74,7 @@ def test_serial_run_against_the_emulator_matches_the_simulation(tmp_path):
 
 
 # timing-sensitive faults at 10 Hz, so that a scheduling stall of the loaded machine is not mistaken for them
-STRICT_10HZ = ["--rate", "10", "--duration", "0.8", "--set", "safety.frame_timeout=0.09"]
+STRICT_10HZ = ["--rate", "10", "--duration", "0.8", "--set", "safety.frame_timeout=0.08"]
 
 
 @pytest.mark.parametrize("fault,args,needle,loops", [
@@ -82,7 +82,7 @@ STRICT_10HZ = ["--rate", "10", "--duration", "0.8", "--set", "safety.frame_timeo
     ("nan@0.2", ["--rate", "100", "--duration", "0.5"], "non-finite sensor value: angle", 20),
     ("frozen@0.3", ["--rate", "10", "--duration", "0.8", "--set", "safety.frozen_frames=3"], "frozen sensor values", 5),
     ("dropout@0.3", STRICT_10HZ, "sensor frame: sequence 3 ", 3),  # missing, or late if the host stalled
-    ("delay@0.3:0.2", STRICT_10HZ, "sensor frame: sequence 3 ", 3),  # frames 200 ms late: beyond the 90 ms
+    ("delay@0.3:0.2", STRICT_10HZ, "sensor frame: sequence 3 ", 3),  # frames 200 ms late: beyond the 80 ms
 ])
 def test_emulator_faults_reach_the_safe_state(tmp_path, fault, args, needle, loops):
     rate = args[args.index("--rate") + 1]
@@ -166,7 +166,7 @@ def test_protocol_version_mismatch_is_refused():
     (["--backend", "bogus"], "unknown backend"),
     (["--backend", "serial:/dev/null@115200"], "115200 baud carries at most 295 samples/s"),
     (["--backend", "serial:nonexistent-port"], "no such port"),
-    (["--backend", "sim", "--rate", "10"], "safety.command_timeout = 0.09 s must be longer than the sample period"),
+    (["--backend", "sim", "--rate", "10"], "safety.command_timeout = 0.08 s must be longer than the sample period"),
     (["--backend", "sim", "--set", "safety.profile=lax"], "safety.profile"),
     (["--backend", "serial:x@fast"], "BAUD must be a whole number"),
     (["--backend", "sim", "--fault", "melt@1"], "expected KIND@SECONDS"),

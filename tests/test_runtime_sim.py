@@ -297,7 +297,7 @@ def stalling(monkeypatch, at_call, seconds):
 
 def test_a_host_stall_leaves_a_lockstep_run_exact(rig, monkeypatch):
     """A lockstep rig sends frame k only after command k - 1, and its physics wait: a 150 ms stall of
-    the host (beyond the 90 ms budget) is neither blamed on the rig nor seen in the result."""
+    the host (beyond the 80 ms frame timeout and the 96.6 ms budget) is neither blamed on the rig nor seen in the result."""
     calls = stalling(monkeypatch, 200, 0.15)
     r = rig.replace(sim={"duration": 0.5})
     report = run(r, lockstep=True)
@@ -308,7 +308,7 @@ def test_a_host_stall_leaves_a_lockstep_run_exact(rig, monkeypatch):
 
 
 def test_a_host_stall_within_the_budget_is_survived_by_skipping_ahead(rig, monkeypatch, tmp_path):
-    """A 40 ms stall of the host at 1 kHz (within the 90 ms budget): the loop answers the newest
+    """A 40 ms stall of the host at 1 kHz (within the 80 ms frame timeout): the loop answers the newest
     frame when it wakes, skipping the samples it could not answer, and the run goes on."""
     stalling(monkeypatch, 200, 0.04)
     r = rig.replace(sim={"duration": 0.5})
