@@ -105,10 +105,11 @@ def main() -> None:
             h.terminate()
         for h in hogs:
             h.join()
-    hazard = hazard_budget(rig).budget
-    print(f"\nhazard budget {hazard * 1e3:.1f} ms")
-    print("| fault | reason | onset to safe command, median / max [ms] | allowed: watchdog budget + one period [ms] | "
-          "within it | within the hazard budget | detection to command, max [us] | runs tripped before the onset |")
+    hazard = hazard_budget(rig).budget + period
+    print(f"\nhazard budget + one period: {hazard * 1e3:.1f} ms")
+    print("| fault | reason | onset to safe command, median / max [ms] | the watchdog's deadline + one period [ms] | "
+          "within it | within the hazard budget + one period | detection to command, max [us] | "
+          "runs tripped before the onset |")
     print("|---|---|---|---|---|---|---|---|")
     for kind, runs in rows.items():
         lat = [r[0] for r in runs if r[0] is not None]

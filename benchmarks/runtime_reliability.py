@@ -1,13 +1,14 @@
 """Does ``pamarm run`` complete, with its default settings, on an ordinary computer that is busy?
 
-    python benchmarks/runtime_reliability.py [--runs 20] [--duration 6] [--load N] [--strict N]
+    python benchmarks/runtime_reliability.py [--runs 20] [--duration 6] [--load N] [--strict N] [--realtime N]
 
 Runs ``pamarm run --backend sim`` and ``--backend sim:lockstep`` (the paper's case, 1 kHz, the rig
 file's default watchdog) ``--runs`` times each while ``--load`` CPU-bound processes (default: one
 per core) keep every core busy, and prints per backend the completion rate, the deadline misses,
 the late and skipped frames, the p99 period jitter and the largest frame age, and for lockstep the
 largest relative difference of every metric from ``pamarm simulate`` (target: 1e-5). ``--strict N``
-also runs N ``sim`` runs with the strict profile (the earlier default), for comparison.
+also runs N ``sim`` runs with the strict profile (the earlier default), and ``--realtime N`` N ``sim``
+runs with ``--realtime`` (SCHED_FIFO, where the system grants it), for comparison.
 
 The baseline, measured in the same run under the same load: a bare Python loop sleeping to a 1 kHz
 absolute-deadline grid for the same duration (no rig, no controller); the ratio of each backend's
@@ -86,6 +87,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=6.0)
     ap.add_argument("--load", type=int, default=os.cpu_count() or 2, help="CPU-bound processes (default: one per core)")
     ap.add_argument("--strict", type=int, default=0, help="also this many sim runs with safety.profile=strict")
+    ap.add_argument("--realtime", type=int, default=0, help="also this many sim runs with --realtime (SCHED_FIFO)")
     a = ap.parse_args()
     sim = json.loads(subprocess.run([*PAMARM, "simulate", "--duration", str(a.duration), "--json"], capture_output=True,
                                     text=True, check=True).stdout)
@@ -98,12 +100,14 @@ def main() -> None:
         print(f"load: {a.load} CPU-bound processes; load average {os.getloadavg()[0]:.1f}; bare 1 kHz sleep loop: "
               f"lateness p99 {bare_p99:.0f} us, max {bare_max / 1e3:.1f} ms", flush=True)
         results: dict[str, list[dict]] = {}
-        plans = [("sim", "sim", ()), ("sim:lockstep", "sim:lockstep", ())]
+        plans = [("sim", "sim", (), a.runs), ("sim:lockstep", "sim:lockstep", (), a.runs)]
         if a.strict:
-            plans.append(("sim, strict profile", "sim", ("--set", "safety.profile=strict")))
-        for name, backend, extra in plans:
+            plans.append(("sim, strict profile", "sim", ("--set", "safety.profile=strict"), a.strict))
+        if a.realtime:
+            plans.append(("sim, --realtime", "sim", ("--realtime",), a.realtime))
+        for name, backend, extra, count in plans:
             rows = results.setdefault(name, [])
-            for i in range(a.strict if extra else a.runs):
+            for i in range(count):
                 s = run_once(backend, a.duration, extra)
                 rows.append(s)
                 print(f"{name} {i + 1}: complete {s['complete']}, loops {s['loops']}, misses {s['deadline_misses']}, "
