@@ -395,12 +395,14 @@ class RealtimePlant:
                 self.driver, self._driver_state)
 
     def _wait_until(self, when: float, delayed) -> None:
-        """Sleep until ``when``, sending the delay fault's frames as they come due."""
+        """Sleep until ``when``, sending the delay fault's frames as they come due. No spinning: on a
+        busy machine a process that spins is the one the scheduler makes wait, and the rig would
+        then skip samples; a plain sleep costs the simulated rig some 50-100 us of jitter."""
         while True:
             self._flush(delayed)
             if time.monotonic() >= when:
                 return
-            sleep_until(min(when, delayed[0][0]) if delayed else when)
+            sleep_until(min(when, delayed[0][0]) if delayed else when, spin=0.0)
 
     def _flush(self, delayed) -> None:
         now = time.monotonic()
