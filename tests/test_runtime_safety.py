@@ -104,6 +104,9 @@ def test_the_built_in_safety_defaults_keep_within_the_hazard_budget(rig):
     assert any(w.startswith("safety.command_timeout = 500 ms") for w in budget_warnings(slow, period))
     vent = rig.replace(safety={"safe_valves": "vent"})
     assert any("hazard budget of 66.6 ms" in w for w in budget_warnings(vent, period))
+    assert budget_warnings(rig.replace(safety={"frozen_frames": 50}), period) == []
+    assert budget_warnings(rig.replace(safety={"frozen_frames": 200}), period)[0].startswith(
+        "safety.frozen_frames = 200 samples = 200 ms")
 
 
 @pytest.mark.parametrize("raw,expected", [
@@ -139,9 +142,18 @@ def test_frozen_readings_trip_after_the_configured_run(rig):
     w = Watchdog(rig.replace(safety={"frozen_frames": 3}), 1e-3, True)
     results = [w.check(frame(k), k) for k in range(5)]
     assert results[:2] == [None, None]
-    assert "identical readings in 3 frames in a row" in results[2]  # the third identical frame trips
+    assert "identical readings over 3 samples in a row (sequences 0 to 2)" in results[2]  # the third trips
     off = Watchdog(rig, 1e-3, True)  # the built-in rig has the check off
     assert all(off.check(frame(k), k) is None for k in range(50))
+
+
+def test_frozen_readings_are_counted_in_samples_so_skips_do_not_delay_the_trip(rig):
+    w = Watchdog(rig.replace(safety={"frozen_frames": 10}), 1e-3, True)
+    assert w.check(frame(0, angle=0.4), 0) is None  # different readings before
+    assert [w.check(frame(k), k) for k in (1, 4)] == [None, None]
+    assert "over 10 samples in a row (sequences 1 to 10)" in w.check(frame(10), 5)  # 3 frames, 10 samples
+    fresh = Watchdog(rig.replace(safety={"frozen_frames": 10}), 1e-3, True)
+    assert all(fresh.check(frame(k, angle=0.5 + 1e-3 * (k % 2)), k) is None for k in range(30))  # noise: never frozen
 
 
 @given(p1=st.floats(allow_nan=False), p2=st.floats(allow_nan=False), v=st.floats(allow_nan=False))

@@ -325,7 +325,7 @@ class SafetyParams(_Section):
                                                       "trips the watchdog", open_lo=True)
     strict_max_deadline_misses: int = _p("", 1, 100000, "strict profile: this many deadline misses in a row trip "
                                                         "the watchdog", integer=True)
-    frozen_frames: int = _p("", 0, 1000000, "this many frames with bit-identical analog readings trip the watchdog (0: off)",
+    frozen_frames: int = _p("", 0, 1000000, "bit-identical analog readings over this many samples in a row trip the watchdog (0: off)",
                             integer=True)
     angle_margin: float = _p("rad", 0.0, 1.0, "encoder readings beyond the end stops by more than this are out of range")
     max_force_reading: float = _p("N", 1.0, 1e5, "load-cell readings beyond +-this are out of range")

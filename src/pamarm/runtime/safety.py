@@ -63,6 +63,9 @@ def budget_warnings(rig: Rig, sample_period: float) -> list[str]:
         (f"safety.{'strict_' if s.profile == 'strict' else ''}max_deadline_misses", s.watchdog_misses * sample_period,
          f"{s.watchdog_misses} samples = {s.watchdog_misses * sample_period * 1e3:g} ms"),
     )
+    if s.frozen_frames:
+        checks += (("safety.frozen_frames", s.frozen_frames * sample_period,
+                    f"{s.frozen_frames} samples = {s.frozen_frames * sample_period * 1e3:g} ms"),)
     for key, reaction, shown in checks:
         if reaction > b.budget + 1e-12:
             out.append(f"{key} = {shown} lets the safe state come later than this rig's hazard budget of "
@@ -87,7 +90,7 @@ class Watchdog:
         self.p_lo, self.p_hi = s.min_pressure_reading, s.max_pressure_reading
         self.frozen_frames = s.frozen_frames
         self._last_analog = None
-        self._same = 0
+        self._same_since = 0  # sequence number of the first frame of the current run of identical readings
         self._last_time = None
 
     def check(self, frame: SensorFrame, expected_seq: int) -> str | None:
@@ -118,12 +121,13 @@ class Watchdog:
                 return (f"sensor out of range: {name} = {v / 1e3:.1f} kPa outside [{self.p_lo / 1e3:g}, "
                         f"{self.p_hi / 1e3:g}] kPa (sequence {frame.seq})")
         if self.frozen_frames:
-            if values == self._last_analog:
-                self._same += 1
-                if self._same + 1 >= self.frozen_frames:  # _same counts repeats: N frames = N - 1 repeats
-                    return f"frozen sensor values: identical readings in {self._same + 1} frames in a row (sequence {frame.seq})"
-            else:
-                self._same = 0
+            # counted in samples (sequence numbers), not in frames received: skipped samples must not
+            # stretch the time the check takes beyond frozen_frames periods
+            if values != self._last_analog:
+                self._same_since = frame.seq
+            elif frame.seq - self._same_since + 1 >= self.frozen_frames:
+                return (f"frozen sensor values: identical readings over {frame.seq - self._same_since + 1} samples "
+                        f"in a row (sequences {self._same_since} to {frame.seq})")
             self._last_analog = values
         return None
 
