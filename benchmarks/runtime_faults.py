@@ -1,17 +1,22 @@
 """How fast every injected fault reaches the safe state, at 1 kHz with the default settings.
 
-    python benchmarks/runtime_faults.py [--repeats 5] [--at 1.0] [--load N]
+    python benchmarks/runtime_faults.py [--repeats 5] [--at 1.0] [--load N] [--realtime]
 
 For each fault of the simulated rig (dropout, nan, frozen, stale, crc, delay beyond the budget,
 range, exit) and for the rig process killed, runs the paper's case at 1 kHz on ``--backend sim``
-with the rig file's default watchdog, injects the fault ``--at`` seconds after the step, and measures the time from its onset
-(the due time of the first faulty sample, or the kill) to the safe command written. The allowed
-time is the budget the watchdog applies to that fault (the frame timeout for a missing or late
-frame or a dead rig; ``frozen_frames`` samples for frozen readings; nothing for a bad frame, which
-trips when it arrives) plus one period. The frozen fault runs with ``safety.frozen_frames = 50``
-(the check is off by default) and a little sensor noise (a noise-free simulated arm at rest reads
-bit-identical values, which the check would rightly call frozen). ``--load N`` adds N CPU-bound processes. Prints one line
-per run and a table per fault; writes nothing.
+with the rig file's default watchdog, injects the fault ``--at`` seconds after the step, and
+measures the time from its onset (the due time of the first faulty sample; for a kill, of the first
+sample the dead rig does not send) to the safe command written. It is compared with the budget
+the watchdog applies to that fault (the frame timeout for a missing or late frame or a dead rig;
+``frozen_frames`` samples for frozen readings; one period for a stale frame, the first repeat;
+nothing for a bad frame, which trips when it arrives) plus one period, and with the rig's hazard
+budget plus one period.
+
+The frozen fault runs with ``safety.frozen_frames = 50`` (the check is off by default) and a little
+sensor noise (a noise-free simulated arm at rest reads bit-identical values, which the check would
+rightly call frozen). ``--load N`` adds N CPU-bound processes; ``--realtime`` runs the loop and the
+simulated rig with SCHED_FIFO (where the system grants it). Prints one line per run and a table
+per fault; writes nothing.
 """
 
 from __future__ import annotations
@@ -58,13 +63,15 @@ def one(rig, kind: str, at: float):
         report = run_loop(rig, backend, progress=kill_at_onset)
     finally:
         backend.close()
-    return report, (killed[0] if killed else at)
+    # the onset of a kill is the first sample the dead rig does not send, as for dropout and exit
+    return report, (killed[0] + rig.controller.sample_period if killed else at)
 
 
 def allowed(rig, kind: str) -> float:
     s, period = rig.safety, rig.controller.sample_period
     budget = {"dropout": s.frame_timeout, "delay": s.frame_timeout, "exit": s.frame_timeout,
-              "killed": s.frame_timeout, "frozen": (FROZEN_FRAMES - 1) * period}.get(kind, 0.0)
+              "killed": s.frame_timeout, "frozen": (FROZEN_FRAMES - 1) * period,
+              "stale": period}.get(kind, 0.0)  # stale: the first repeated frame is due one period after the onset
     return budget + period
 
 
@@ -78,17 +85,24 @@ def main() -> None:
     ap.add_argument("--at", type=float, default=1.0, help="fault onset [s after the step]")
     ap.add_argument("--load", type=int, default=0, help="CPU-bound processes to add")
     ap.add_argument("--faults", default=",".join(FAULTS))
+    ap.add_argument("--realtime", action="store_true", help="SCHED_FIFO for the loop and the simulated rig")
     a = ap.parse_args()
     rig = load_rig().replace(sim={"duration": a.at + 1.0})
     period = rig.controller.sample_period
     hogs = [multiprocessing.Process(target=burn, daemon=True) for _ in range(a.load)]
     for h in hogs:
         h.start()
+    scheduling = "normal scheduling"
+    if a.realtime:
+        from pamarm.runtime.loop import request_realtime
+
+        refused = request_realtime()
+        scheduling = f"real-time scheduling refused ({refused})" if refused else "SCHED_FIFO"
     rows: dict[str, list] = {}
     try:
         print(f"1 kHz, default watchdog (frame timeout {rig.safety.frame_timeout * 1e3:g} ms, hazard budget "
               f"{hazard_budget(rig).budget * 1e3:.1f} ms; frozen: frozen_frames {FROZEN_FRAMES}), {a.load} CPU-bound processes "
-              f"added, load average {os.getloadavg()[0]:.1f}", flush=True)
+              f"added, {scheduling}, load average {os.getloadavg()[0]:.1f}", flush=True)
         for kind in a.faults.split(","):
             for i in range(a.repeats):
                 report, onset = one(rig, kind, a.at)
