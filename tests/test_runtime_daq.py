@@ -101,14 +101,34 @@ def test_software_timed_loop_scales_inputs_and_outputs(rig, map_file):
     backend.open(0.01, 0.05)
     report = run_loop(r, backend)
     backend.close()
-    assert report.safe_state is None and report.loops == 6
+    assert report.safe_state is None and report.loops + report.skipped_frames == 6  # a late host skips samples
     row = report.data[0]
     assert row[1] == pytest.approx(2 * math.pi / 8)  # angle from counts
     assert row[3] == pytest.approx(100000.0 * 1.0 - 5000.0)  # pressure gain and offset
     assert row[7] == pytest.approx(200.0)  # force
     # the valve command in volts is the commanded pressure over the gain
     assert card.written[0][0] == pytest.approx(row[5] / 50000.0)
-    # six commands, then the safe state: a card holds its outputs, so a normal end leaves it safe too
-    assert len(card.written) == 7
+    # a command per answered sample, then the safe state: a card holds its outputs, so a normal end
+    # leaves it safe too
+    assert len(card.written) == report.loops + 1
     last = report.data[-1]
     assert card.written[-1] == pytest.approx(backend._volts(Command(last[5], last[6], r.safety.safe_brake_command)))
+
+
+def test_a_late_host_samples_the_card_under_the_current_sample_s_number(map_file):
+    """Software timing that fell behind: the card is read now, as the sample due now (sequence
+    numbers skipped), never as a burst of samples that are already past."""
+    import time
+
+    class Fake(DaqBackend):
+        def _connect(self):
+            return FakeCard()
+
+    backend = Fake("fake", load_channel_map(map_file))
+    backend.open(0.01, 0.05)
+    backend.start()
+    assert backend.read(time.monotonic() + 1.0).seq == 0
+    time.sleep(0.045)  # the host stalls for four and a half periods
+    frame = backend.read(time.monotonic() + 1.0)
+    assert frame.seq >= 4 and backend.read(-math.inf) is None  # a deadline in the past: nothing waits
+    backend.close()
