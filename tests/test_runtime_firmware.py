@@ -28,8 +28,9 @@ class Firmware(threading.Thread):
     samples at ``period`` after START, sending ``error`` (code 4) after ``frames`` frames; ends on
     STOP or after ``lifetime`` seconds. ``silent``: never answers anything."""
 
-    def __init__(self, period=0.1, *, frames=None, error=None, refuse=None, starting=0, silent=False, lifetime=20):
+    def __init__(self, period=0.1, *, frames=None, error=None, refuse=None, starting=0, silent=False, lifetime=600):
         super().__init__(daemon=True)
+        self.stop = threading.Event()  # set by close(): the host may take long to start (a cold numba cache)
         self.master, self.slave = os.openpty()
         tty.setraw(self.master)
         tty.setraw(self.slave)
@@ -45,7 +46,7 @@ class Firmware(threading.Thread):
         sampling, k, next_tick, hellos = False, 0, 0.0, 0
         import select
 
-        while time.monotonic() < end:
+        while time.monotonic() < end and not self.stop.is_set():
             r, _, _ = select.select([self.master], [], [], 0.005)
             if r:
                 try:
@@ -78,6 +79,7 @@ class Firmware(threading.Thread):
                 next_tick += self.period
 
     def close(self):
+        self.stop.set()
         self.join(timeout=10)
         for fd in (self.master, self.slave):
             try:
@@ -144,7 +146,7 @@ def test_hostile_refusal_in_the_handshake_is_one_escaped_line_and_exit_3(tmp_pat
 
 
 def test_a_rig_that_never_answers_is_exit_3_not_bad_input():
-    rig = Firmware(silent=True, lifetime=10)
+    rig = Firmware(silent=True)
     start = time.monotonic()
     p = pamarm("run", "--backend", f"serial:{rig.port}", "--duration", "1")
     rig.close()

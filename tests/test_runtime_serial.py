@@ -22,7 +22,8 @@ RELAXED = ["--set", "safety.frame_timeout=0.5", "--set", "safety.max_deadline_mi
 
 class Emulator:
     def __init__(self, *args):
-        self.proc = subprocess.Popen([*PAMARM, "rig-emulator", "--wait", "20", *args], stdout=subprocess.PIPE,
+        # --wait: the host may take long to start on a loaded machine with a cold numba cache
+        self.proc = subprocess.Popen([*PAMARM, "rig-emulator", "--wait", "300", *args], stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True)
         self.port = self.proc.stdout.readline().strip()
         assert self.port.startswith("/dev/"), self.proc.stderr.read()
@@ -101,7 +102,7 @@ def test_emulator_faults_reach_the_safe_state(tmp_path, fault, args, needle, loo
     assert needle in (tmp_path / "run.csv").read_text()
 
 
-def wait_for_rows(run_csv, n, timeout=30):
+def wait_for_rows(run_csv, n, timeout=300):  # generous: a loaded machine with a cold cache starts slowly
     end = time.monotonic() + timeout
     while time.monotonic() < end and (not run_csv.exists() or run_csv.read_text().count("\n") < n):
         time.sleep(0.02)
