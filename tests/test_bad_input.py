@@ -96,7 +96,7 @@ CORPUS = [
     ("invalid TOML", "rig", RIG_TEXT.replace("dt = 0.0002", "dt = = 0.0002"), ["not valid TOML", "line"]),
     ("duplicate key", "rig", _add("sim", "dt = 0.0001"), ["not valid TOML"]),
     ("no such file", "path", "missing.toml", ["--rig", "missing.toml", "no such file"]),
-    ("a directory", "path", ".", ["--rig", "is a directory", "rig.toml file"]),
+    ("a directory", "path", "folder", ["--rig", "is a directory", "rig.toml file"]),
     ("path through a file", "path", "rig.toml/inner.toml", ["--rig", "inner.toml", "cannot be read"]),
     # --- infeasible tasks
     ("stiffness too low to hold", "args", ["--stiffness", "0.001"], ["task.stiffness = 0.001 N m/deg", "feasible task.stiffness at 60 deg: 0.03926 to 0.3042 N m/deg"]),
@@ -163,6 +163,7 @@ def _argv(case, tmp_path):
         return ["simulate", "--rig", str(f), "--duration", "0.2", "--out", str(out)], out
     if kind == "path":
         (tmp_path / "rig.toml").write_text(RIG_TEXT)
+        (tmp_path / "folder").mkdir()  # a folder without a rig.toml (a folder with one is a rig)
         return ["simulate", "--rig", str(tmp_path / payload), "--out", str(out)], out
     if kind == "args":
         return ["simulate", "--duration", "0.2", *payload, "--out", str(out)], out

@@ -25,16 +25,26 @@ class ParameterError(PamarmError, ValueError):
     """A parameter is missing, unknown, of the wrong type, non-finite or out of its bounds."""
 
 
-def _p(unit: str, lo: float, hi: float, doc: str, *, integer: bool = False, open_lo: bool = False):
-    return field(metadata={"unit": unit, "bounds": (lo, hi), "doc": doc, "integer": integer, "open_lo": open_lo})
+def _p(unit: str, lo: float, hi: float, doc: str, *, integer: bool = False, open_lo: bool = False,
+       models: tuple[str, ...] | None = None):
+    """A number; with ``models`` it is a key of those muscle models only (absent, None, otherwise)."""
+    meta = {"unit": unit, "bounds": (lo, hi), "doc": doc, "integer": integer, "open_lo": open_lo}
+    if models:
+        return field(default=None, metadata={**meta, "models": models})
+    return field(metadata=meta)
 
 
-def _choice(choices: tuple[str, ...], doc: str):
+def _choice(choices: tuple[str, ...], doc: str, *, models: tuple[str, ...] | None = None):
+    if models:
+        return field(default=None, metadata={"unit": "", "choices": choices, "doc": doc, "models": models})
     return field(metadata={"unit": "", "choices": choices, "doc": doc})
 
 
-def _table(unit: str, lo: float, hi: float, doc: str):
-    return field(default=(), metadata={"unit": unit, "bounds": (lo, hi), "doc": doc, "table": True})
+def _table(unit: str, lo: float, hi: float, doc: str, *, models: tuple[str, ...] | None = None):
+    meta = {"unit": unit, "bounds": (lo, hi), "doc": doc, "table": True}
+    if models:
+        meta["models"] = models
+    return field(default=(), metadata=meta)
 
 
 def _fmt_range(meta: dict) -> str:
@@ -73,6 +83,8 @@ def _validate(obj) -> None:
         meta = f.metadata
         value = getattr(obj, f.name)
         key = f"{section}.{f.name}"
+        if value is None and f.default is None:  # a key of another muscle model, absent
+            continue
         if "choices" in meta:
             if value not in meta["choices"]:
                 raise ParameterError(f"{key} = {value!r} is not one of {', '.join(meta['choices'])}")
@@ -99,6 +111,8 @@ class _Section:
         out = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if v is None:
+                continue
             if f.metadata.get("table"):
                 if len(v) == 0:
                     continue
@@ -107,18 +121,174 @@ class _Section:
         return out
 
 
+#: The muscle models (docs/muscles.md): the paper's straight-fibre muscle, a braided McKibben
+#: muscle (Chou–Hannaford with the Tondu–Lopez factor), and a measured or digitised force map.
+MUSCLE_MODELS = ("straight_fibre", "mckibben", "table")
+_SF, _MK, _TB = ("straight_fibre",), ("mckibben",), ("table",)
+
+#: A force map's limits (model ``table``, docs/muscles.md): each pressure curve needs this many
+#: points with positive force, no two neighbours further apart in contraction than the gap, and
+#: every contraction of the table must be covered by at least two pressure curves.
+MAP_MIN_POINTS = 4
+MAP_MAX_GAP = 0.05
+MAP_MIN_CURVES = 2
+#: Contraction over which a pressure curve that ends inside the table fades out of the fit, so
+#: that a(eps) and b(eps) stay continuous where the set of curves changes.
+MAP_TAPER = 0.02
+
+
+@dataclass(frozen=True)
+class ForceMapCurve:
+    """One pressure curve of a force map: gauge ``pressure`` [Pa], the ``contraction`` and
+    ``force`` [N] of its points with positive force (contraction increasing), and ``slack``: the
+    contraction of its first zero-force point beyond them (None if it never goes slack)."""
+
+    pressure: float
+    contraction: tuple[float, ...]
+    force: tuple[float, ...]
+    slack: float | None
+
+    @property
+    def lo(self) -> float:
+        return self.contraction[0]
+
+    @property
+    def hi(self) -> float:
+        return self.contraction[-1]
+
+
+def _lerp(xs, ys, x):
+    for i in range(len(xs) - 1):
+        if xs[i] <= x <= xs[i + 1]:
+            w = (x - xs[i]) / (xs[i + 1] - xs[i])
+            return ys[i] + w * (ys[i + 1] - ys[i])
+    return ys[0] if x <= xs[0] else ys[-1]
+
+
+def force_map_curves(pressure, contraction, force) -> list[ForceMapCurve]:
+    """The pressure curves of a force map given as three equal-length columns (one row a point),
+    sorted by pressure; a :class:`ParameterError` names what makes the map unusable: columns of
+    different lengths, a repeated point, a curve too sparse (fewer than :data:`MAP_MIN_POINTS`
+    points with positive force, or a gap above :data:`MAP_MAX_GAP`), a curve that is slack in the
+    middle, fewer than :data:`MAP_MIN_CURVES` pulling curves, or a force that falls where the
+    pressure rises at the same contraction."""
+    n = len(pressure)
+    if not n == len(contraction) == len(force):
+        raise ParameterError(f"muscle.map_pressure, muscle.map_contraction and muscle.map_force must have equal lengths "
+                             f"(got {n}, {len(contraction)} and {len(force)})")
+    rows: dict[float, list[tuple[float, float]]] = {}
+    for p, e, f in zip(pressure, contraction, force):
+        rows.setdefault(p, []).append((e, f))
+    curves, every = [], []
+    for p in sorted(rows):
+        pts = sorted(rows[p])
+        kpa = f"{p / 1e3:g} kPa"
+        for (e0, _), (e1, _) in zip(pts, pts[1:]):
+            if e1 == e0:
+                raise ParameterError(f"muscle.map_contraction: the curve at {kpa} has two points at contraction {e0:g}")
+        positive = [(e, f) for e, f in pts if f > 0.0]
+        every.append((p, [e for e, _ in pts], [f for _, f in pts]))
+        if not positive:
+            continue  # below the threshold pressure: the muscle is slack everywhere
+        last = positive[-1][0]
+        inner_zero = [e for e, f in pts if f <= 0.0 and e < last]
+        if inner_zero:
+            raise ParameterError(
+                f"muscle.map_force: the curve at {kpa} is zero at contraction {inner_zero[0]:g} but pulls at a larger "
+                f"contraction; a muscle goes slack only at its largest contractions")
+        if len(positive) < MAP_MIN_POINTS:
+            raise ParameterError(
+                f"muscle.map_force: the map is too sparse: the curve at {kpa} has {len(positive)} point(s) with positive "
+                f"force, at least {MAP_MIN_POINTS} are needed for its slope (add points or remove the curve)")
+        for (e0, _), (e1, _) in zip(positive, positive[1:]):
+            if e1 - e0 > MAP_MAX_GAP + 1e-12:
+                raise ParameterError(
+                    f"muscle.map_contraction: the map is too sparse: the curve at {kpa} has no point between contraction "
+                    f"{e0:g} and {e1:g}; allowed gap at most {MAP_MAX_GAP:g}")
+        zeros = [e for e, f in pts if f <= 0.0]
+        curves.append(ForceMapCurve(p, tuple(e for e, _ in positive), tuple(f for _, f in positive),
+                                    zeros[0] if zeros else None))
+    if len(curves) < MAP_MIN_CURVES:
+        raise ParameterError(
+            f"muscle.map_pressure: the map is too sparse: {len(curves)} pressure curve(s) with positive force, at least "
+            f"{MAP_MIN_CURVES} are needed to separate the pressure area from the rubber's resistance")
+    for (p0, e0, f0), (p1, e1, f1) in zip(every, every[1:]):
+        lo, hi = max(e0[0], e1[0]), min(e0[-1], e1[-1])
+        for e in sorted(set(e0) | set(e1)):
+            if lo <= e <= hi:
+                low, high = _lerp(e0, f0, e), _lerp(e1, f1, e)
+                if high < low:
+                    raise ParameterError(
+                        f"muscle.map_force is not monotone in pressure: at contraction {e:g} the force is {low:.4g} N at "
+                        f"{p0 / 1e3:g} kPa but {high:.4g} N at {p1 / 1e3:g} kPa (a higher pressure must pull at least "
+                        f"as hard)")
+    return curves
+
+
+def force_map_coverage(curves: list[ForceMapCurve]) -> tuple[float, float]:
+    """(lo, hi): the contraction range covered by at least :data:`MAP_MIN_CURVES` pulling curves
+    (the second-lowest start and the second-highest end)."""
+    los = sorted(c.lo for c in curves)
+    his = sorted((c.hi for c in curves), reverse=True)
+    return los[MAP_MIN_CURVES - 1], his[MAP_MIN_CURVES - 1]
+
+
+def force_map_weights(curves: list[ForceMapCurve], eps: float, eps_min: float, eps_max: float) -> list[float]:
+    """Weight of each curve in the per-contraction fit at ``eps``: 1 inside its data, fading
+    linearly to 0 over :data:`MAP_TAPER` towards an end that lies inside [eps_min, eps_max], and 0
+    outside its data."""
+    out = []
+    for c in curves:
+        if eps < c.lo or eps > c.hi:
+            out.append(0.0)
+            continue
+        w = 1.0
+        if c.hi < eps_max:
+            w = min(w, (c.hi - eps) / MAP_TAPER)
+        if c.lo > eps_min:
+            w = min(w, (eps - c.lo) / MAP_TAPER)
+        out.append(max(0.0, w))
+    return out
+
+
 @dataclass(frozen=True, kw_only=True)
 class MuscleParams(_Section):
-    """Straight-fibre muscle (paper Table 1, model_spec §3)."""
+    """The muscles: one of :data:`MUSCLE_MODELS` and its keys (model_spec §3, docs/muscles.md).
+
+    Keys marked with ``models`` in their metadata belong to those models only: they must be given
+    for the chosen model and must be absent otherwise. A rig file without ``model`` predates the
+    key and means ``straight_fibre``, the only model there was.
+    """
 
     SECTION = "muscle"
-    segment_length: float = _p("m", 0.005, 1.0, "fibre length between cap and ring, l0", open_lo=True)
-    n_segments: int = _p("", 1, 20, "segments in series (rings + 1)", integer=True)
-    rest_radius: float = _p("m", 1e-3, 0.1, "rest radius r0 = d0/2")
-    wall_thickness: float = _p("m", 1e-5, 0.01, "rubber thickness t")
-    elastic_modulus: float = _p("Pa", 1e4, 1e8, "rubber elastic modulus E")
-    rubber_law: str = _choice(("linear", "plane_strain", "neo_hookean"), "rubber strain-energy law")
-    profile: str = _choice(("arc", "sine"), "assumed meridian shape of a bulging segment")
+    model: str = field(default="straight_fibre", metadata={
+        "unit": "", "choices": MUSCLE_MODELS,
+        "doc": "muscle model: the paper's straight-fibre muscle, a braided McKibben muscle, or a measured force map"})
+    # straight_fibre (paper Table 1, model_spec §3)
+    segment_length: float = _p("m", 0.005, 1.0, "fibre length between cap and ring, l0", open_lo=True, models=_SF)
+    n_segments: int = _p("", 1, 20, "segments in series (rings + 1)", integer=True, models=_SF)
+    rest_radius: float = _p("m", 1e-3, 0.1, "rest radius r0 = d0/2 (inner radius for mckibben and table)")
+    wall_thickness: float = _p("m", 1e-5, 0.01, "rubber thickness t", models=_SF)
+    elastic_modulus: float = _p("Pa", 1e4, 1e8, "rubber elastic modulus E", models=_SF)
+    rubber_law: str = _choice(("linear", "plane_strain", "neo_hookean"), "rubber strain-energy law", models=_SF)
+    profile: str = _choice(("arc", "sine"), "assumed meridian shape of a bulging segment", models=_SF)
+    # mckibben (Chou–Hannaford / Tondu–Lopez) and table
+    rest_length: float = _p("m", 0.01, 5.0, "active length at rest (zero contraction), l0", models=_MK + _TB)
+    braid_angle: float = _p("rad", 5.0 * DEG, 50.0 * DEG, "braid angle to the muscle's axis at rest, alpha0", models=_MK)
+    end_factor: float = _p("", 0.5, 3.0, "Tondu-Lopez end-effect factor k in (1 - k eps)^2 (1: Chou-Hannaford)",
+                           models=_MK)
+    bladder_force: float = _p("N", 0.0, 1e4, "bladder resistance at zero contraction, F_b (threshold pressure F_b/a(0))",
+                              models=_MK)
+    bladder_stiffness: float = _p("N/m", 0.0, 1e6, "bladder stiffness along the contraction, k_b: b = F_b + k_b x",
+                                  models=_MK)
+    # table (a measured or digitised force map; docs/muscles.md)
+    map_pressure: tuple = _table("Pa", 0.0, 1e7, "force map: gauge pressure of each point (read from force_map)",
+                                 models=_TB)
+    map_contraction: tuple = _table("", -0.5, 0.95, "force map: contraction ratio of each point", models=_TB)
+    map_force: tuple = _table("N", 0.0, 1e6, "force map: measured force of each point (0: slack)", models=_TB)
+    map_tolerance: float = _p("", 1e-6, 1.0, "largest misfit of F = a(eps) P - b(eps) to the map, over its largest force",
+                              models=_TB)
+    # every model
     fibre_stiffness: float = _p("N/m", 1e3, 1e9, "stiffness of the fibres below the table's contraction range, k_f")
     muscles_per_side: int = _p("", 1, 10, "muscles in parallel on each side, n_p (sharing one valve)", integer=True)
     eps_min: float = _p("", 1e-6, 0.05, "lowest tabulated contraction ratio")
@@ -126,17 +296,66 @@ class MuscleParams(_Section):
     table_points: int = _p("", 50, 100000, "points of the uniform contraction table", integer=True)
 
     def _check(self):
+        own = []
+        for f in dataclasses.fields(self):
+            models = f.metadata.get("models")
+            if not models:
+                continue
+            value = getattr(self, f.name)
+            present = value is not None and value != ()
+            if self.model in models:
+                own.append(f.name)
+                if not present:
+                    m = f.metadata
+                    allowed = f"one of {', '.join(m['choices'])}" if "choices" in m else _fmt_range(m)
+                    raise ParameterError(f"missing key muscle.{f.name} of muscle.model = {self.model} "
+                                         f"({m['doc']}; allowed {allowed})")
+            elif present:
+                raise ParameterError(f"muscle.{f.name} is a key of muscle.model = {' or '.join(models)}, not of "
+                                     f"muscle.model = {self.model}; remove it (or choose that model)")
         if self.eps_min >= self.eps_max:
             raise ParameterError(f"muscle.eps_min = {self.eps_min:g} must be below muscle.eps_max = {self.eps_max:g}")
-        if self.profile == "arc" and self.eps_max >= 1.0 - 2.0 / math.pi:
-            raise ParameterError(
-                f"muscle.eps_max = {self.eps_max:g} is outside the allowed range for profile 'arc': "
-                f"below 1 - 2/pi = {1 - 2 / math.pi:.4f}"
-            )
+        if self.model == "straight_fibre":
+            if self.profile == "arc" and self.eps_max >= 1.0 - 2.0 / math.pi:
+                raise ParameterError(
+                    f"muscle.eps_max = {self.eps_max:g} is outside the allowed range for profile 'arc': "
+                    f"below 1 - 2/pi = {1 - 2 / math.pi:.4f}"
+                )
+        elif self.model == "mckibben":
+            limit = max(0.0, 1.0 - 1.0 / (math.sqrt(3.0) * math.cos(self.braid_angle))) / self.end_factor
+            if self.eps_max > limit * (1.0 + 1e-9):
+                raise ParameterError(
+                    f"muscle.eps_max = {self.eps_max:g} is beyond the McKibben muscle's maximum contraction "
+                    f"(1 - 1/(sqrt(3) cos alpha0))/k = {limit:.6g} (muscle.braid_angle = {self.braid_angle / DEG:.4g} deg, "
+                    f"muscle.end_factor = {self.end_factor:g}); allowed: eps_max <= {limit:.6g}")
+        elif self.model == "table":
+            curves = force_map_curves(self.map_pressure, self.map_contraction, self.map_force)
+            lo, hi = force_map_coverage(curves)
+            if self.eps_min < lo or self.eps_max > hi:
+                raise ParameterError(
+                    f"muscle.eps_min = {self.eps_min:g} and muscle.eps_max = {self.eps_max:g} must lie inside the "
+                    f"contraction range the force map covers with at least {MAP_MIN_CURVES} pulling pressure curves, "
+                    f"[{lo:g}, {hi:g}]")
+            # the count of curves in the fit changes only at a curve's ends: check there and between
+            cuts = sorted({self.eps_min, self.eps_max} | {x for c in curves for x in (c.lo, c.hi)
+                                                            if self.eps_min < x < self.eps_max})
+            for e in cuts + [0.5 * (u + v) for u, v in zip(cuts, cuts[1:])]:
+                if sum(w > 0.0 for w in force_map_weights(curves, e, self.eps_min, self.eps_max)) < MAP_MIN_CURVES:
+                    raise ParameterError(
+                        f"muscle.map_force: the map is too sparse: at contraction {e:.4g} fewer than {MAP_MIN_CURVES} "
+                        f"pressure curves pull; narrow muscle.eps_min/eps_max or add curves")
 
     @property
     def total_length(self) -> float:
-        return self.n_segments * self.segment_length
+        """Length of the muscle at zero contraction (straight fibre: n_seg · l0; the others: rest_length)."""
+        if self.model == "straight_fibre":
+            return self.n_segments * self.segment_length
+        return self.rest_length
+
+    def model_keys(self) -> tuple[str, ...]:
+        """The keys of the chosen muscle model (besides the ones every model has)."""
+        return tuple(f.name for f in dataclasses.fields(self)
+                     if self.model in f.metadata.get("models", (self.model,)) and f.metadata.get("models"))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -466,7 +685,8 @@ def rig_from_dict(data: dict) -> Rig:
         extra = sorted(set(table) - set(fields_))
         if extra:
             raise ParameterError(f"unknown key {name}.{_printable(extra[0])}; known keys of [{name}]: {', '.join(fields_)}")
-        absent = [k for k, f in fields_.items() if k not in table and not f.metadata.get("table")]
+        # a key with a default (a list table, a key of another muscle model) may be absent
+        absent = [k for k, f in fields_.items() if k not in table and f.default is dataclasses.MISSING]
         if absent:
             f = fields_[absent[0]]
             allowed = f"one of {', '.join(f.metadata['choices'])}" if "choices" in f.metadata else _fmt_range(f.metadata)

@@ -50,12 +50,12 @@ LAW_DESCRIPTIONS = {
     "remaining": "the energy law with the remaining-angle denominator D = max(theta_d - theta, delta)",
 }
 
-# controller parameter vector (the first 13 entries are the energy law's)
+# controller parameter vector (the first 13 entries are the energy law's; the muscles' kb at the end)
 (CP_TARGET, CP_SECTION, CP_DENOMINATOR, CP_REMAINING_FLOOR, CP_SPRING, CP_LOAD_MOMENT, CP_RADIUS,
  CP_INERTIA, CP_KA_FLEXOR, CP_KA_EXTENSOR, CP_K_FLOOR, CP_MAX_TORQUE, CP_OFF_TORQUE,
  CP_CONSTANT_TORQUE, CP_CONSTANT_WINDOW, CP_SKYHOOK, CP_BANGBANG_TORQUE, CP_LQR_KP, CP_LQR_KD, CP_CLIPPED_MODE,
- CP_ESTIMATE_DECAY, CP_GAUSS_WIDTH, CP_GAUSS_TORQUE) = range(23)
-CP_SIZE = 23
+ CP_ESTIMATE_DECAY, CP_GAUSS_WIDTH, CP_GAUSS_TORQUE, CP_KB_FLEXOR, CP_KB_EXTENSOR) = range(25)
+CP_SIZE = 25
 # controller state vector: latch, estimated brake capacity (observer of the drive lag)
 CS_ACTIVE, CS_TORQUE_ESTIMATE = 0, 1
 CS_SIZE = 2
@@ -69,16 +69,17 @@ def vibration_energy(params, frame):
     """(W_k, W_e) from sensor values, paper eqs (1)-(10).
 
     W_k = ½ I θ̇²; F_e = F1 − F2 − F_L with F_L = τ_L(θ)/r (eq 9); W_e = F_e²/(2 K_sel),
-    K_sel = Ka_i P_i of the muscle carrying F_e (eqs 7, 8, 10) or K1 + K2 (``spring`` = sum);
-    K_i floored at ``stiffness_floor`` (model_spec §16.15).
+    K_sel = K_i of the muscle carrying F_e (eqs 7, 8, 10) or K1 + K2 (``spring`` = sum), with the
+    muscle model's own stiffness K_i = Ka_i P_i − kb_i (for the paper's straight-fibre muscle kb_i = 0:
+    eq (4), K_i = Ka_i P_i); K_i floored at ``stiffness_floor`` (model_spec §16.15).
     """
     theta = frame[FRAME_ANGLE]
     omega = frame[FRAME_VELOCITY]
     kinetic = 0.5 * params[CP_INERTIA] * omega * omega
     load_force = params[CP_LOAD_MOMENT] * math.sin(theta) / params[CP_RADIUS]
     fe = frame[FRAME_FORCE_FLEXOR] - frame[FRAME_FORCE_EXTENSOR] - load_force
-    k1 = max(params[CP_KA_FLEXOR] * frame[FRAME_PRESSURE_FLEXOR], params[CP_K_FLOOR])
-    k2 = max(params[CP_KA_EXTENSOR] * frame[FRAME_PRESSURE_EXTENSOR], params[CP_K_FLOOR])
+    k1 = max(params[CP_KA_FLEXOR] * frame[FRAME_PRESSURE_FLEXOR] - params[CP_KB_FLEXOR], params[CP_K_FLOOR])
+    k2 = max(params[CP_KA_EXTENSOR] * frame[FRAME_PRESSURE_EXTENSOR] - params[CP_KB_EXTENSOR], params[CP_K_FLOOR])
     if params[CP_SPRING] == 1.0:
         elastic = fe * fe / (2.0 * (k1 + k2))
     elif fe > 0.0:
@@ -186,8 +187,14 @@ def lqr_gains(stiffness: float, damping: float, inertia: float, angle_weight: fl
     return kp, kd
 
 
-def law_parameters(rig: Rig, area_slope_flexor: float, area_slope_extensor: float) -> np.ndarray:
-    """Pack a rig's controller settings into the flat parameter vector of the laws."""
+def law_parameters(rig: Rig, area_slope_flexor: float, area_slope_extensor: float,
+                   resistance_slope_flexor: float = 0.0, resistance_slope_extensor: float = 0.0) -> np.ndarray:
+    """Pack a rig's controller settings into the flat parameter vector of the laws.
+
+    The muscles' spring K_i = Ka_i P_i − kb_i of eqs (3)-(10) is the muscle model's own stiffness at
+    the target's contractions, except for the paper's straight-fibre muscle, whose eq (4) is
+    K_i = Ka_i P_i (its rubber term kb is a few per cent of K, spec §3.3): there the kb are ignored.
+    """
     c, t = rig.controller, rig.task
     p = np.zeros(CP_SIZE)
     p[CP_TARGET] = t.target
@@ -203,6 +210,9 @@ def law_parameters(rig: Rig, area_slope_flexor: float, area_slope_extensor: floa
     p[CP_INERTIA] = c.inertia if c.inertia > 0.0 else rig.inertia
     p[CP_KA_FLEXOR] = area_slope_flexor * rig.muscle.muscles_per_side
     p[CP_KA_EXTENSOR] = area_slope_extensor * rig.muscle.muscles_per_side
+    if rig.muscle.model != "straight_fibre":
+        p[CP_KB_FLEXOR] = resistance_slope_flexor * rig.muscle.muscles_per_side
+        p[CP_KB_EXTENSOR] = resistance_slope_extensor * rig.muscle.muscles_per_side
     p[CP_K_FLOOR] = c.stiffness_floor
     p[CP_MAX_TORQUE] = rig.brake.max_torque
     p[CP_OFF_TORQUE] = rig.brake.off_torque
@@ -232,11 +242,13 @@ class BrakeController:
     :func:`brake_law_step`.
     """
 
-    def __init__(self, rig: Rig, area_slope_flexor: float, area_slope_extensor: float, law: str | None = None):
+    def __init__(self, rig: Rig, area_slope_flexor: float, area_slope_extensor: float, law: str | None = None,
+                 resistance_slope_flexor: float = 0.0, resistance_slope_extensor: float = 0.0):
         self.law_name = law or rig.controller.law
         self.law = LAW_IDS[self.law_name]
         self.sample_period = rig.controller.sample_period
-        self.params = law_parameters(rig, area_slope_flexor, area_slope_extensor)
+        self.params = law_parameters(rig, area_slope_flexor, area_slope_extensor, resistance_slope_flexor,
+                                     resistance_slope_extensor)
         mv, my = rig.brake.yield_map()
         self.map_voltage = np.asarray(mv, dtype=float)
         self.map_yield = np.asarray(my, dtype=float)

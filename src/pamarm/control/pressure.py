@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pamarm.models.arm import contractions
-from pamarm.models.muscle import MuscleTable
+from pamarm.models.muscle import STRAIGHT_FIBRE_RANGE, MuscleTable
 from pamarm.params import DEG, PamarmError, Rig
 
 
@@ -24,8 +24,9 @@ class InfeasibleError(PamarmError, ValueError):
     """The requested angle and stiffness cannot be held within the muscles' limits."""
 
 
-#: Operating range of the contraction ratio in which the static model is trusted (model_spec §4).
-CONTRACTION_RANGE = (0.01, 0.32)
+#: Operating range of the contraction ratio in which the straight-fibre model is trusted (model_spec
+#: §4); every muscle table carries its own model's range (``MuscleTable.operating_range``).
+CONTRACTION_RANGE = STRAIGHT_FIBRE_RANGE
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,8 @@ class PressureSet:
     eps_extensor: float
     area_slope_flexor: float  # Ka1 [m]
     area_slope_extensor: float  # Ka2 [m]
+    resistance_slope_flexor: float = 0.0  # kb1 [N/m]: the stiffness is Ka P − kb
+    resistance_slope_extensor: float = 0.0  # kb2 [N/m]
 
 
 def solve_pressures(rig: Rig, table: MuscleTable, angle: float, stiffness: float) -> PressureSet:
@@ -46,7 +49,7 @@ def solve_pressures(rig: Rig, table: MuscleTable, angle: float, stiffness: float
     r, n_p = a_.pulley_radius, m.muscles_per_side
     e1, e2 = contractions(angle, a_.neutral_contraction, r, a_.neutral_angle, m.total_length)
     for side, e in (("flexor", e1), ("extensor", e2)):
-        lo, hi = CONTRACTION_RANGE
+        lo, hi = table.operating_range
         if not lo < e < hi:
             raise InfeasibleError(
                 f"angle {angle / DEG:.4g} deg puts the {side} muscle at contraction {e:.4f}, "
@@ -77,7 +80,7 @@ def solve_pressures(rig: Rig, table: MuscleTable, angle: float, stiffness: float
                 f"at {angle / DEG:.4g} deg the {side} muscle would be slack ({p / 1e3:.1f} kPa does not "
                 f"overcome its rubber resistance {b:.1f} N); raise task.stiffness"
             )
-    return PressureSet(float(p1), float(p2), float(e1), float(e2), ka1, ka2)
+    return PressureSet(float(p1), float(p2), float(e1), float(e2), ka1, ka2, kb1, kb2)
 
 
 def feasible_stiffness(rig: Rig, table: MuscleTable, angle: float) -> tuple[float, float] | None:
@@ -90,7 +93,7 @@ def feasible_stiffness(rig: Rig, table: MuscleTable, angle: float) -> tuple[floa
     a_, m = rig.arm, rig.muscle
     r, n_p = a_.pulley_radius, m.muscles_per_side
     e1, e2 = contractions(angle, a_.neutral_contraction, r, a_.neutral_angle, m.total_length)
-    lo_eps, hi_eps = CONTRACTION_RANGE
+    lo_eps, hi_eps = table.operating_range
     if not (lo_eps < e1 < hi_eps and lo_eps < e2 < hi_eps):
         return None
     a1, b1, ka1, kb1, _ = (float(v) for v in table.interpolate(e1))

@@ -19,17 +19,37 @@ class ConfigFileError(PamarmError, ValueError):
     """A rig file cannot be read or is not valid TOML."""
 
 
+def builtin_rigs() -> list[str]:
+    """Names of the rigs shipped with the package (``rigs/<name>/rig.toml``)."""
+    root = Path(str(resources.files("pamarm") / "rigs"))
+    return sorted(d.name for d in root.iterdir() if (d / "rig.toml").is_file())
+
+
 def builtin_rig_path(name: str = BUILTIN_RIG) -> Path:
     """Path of a rig shipped with the package (``rigs/<name>/rig.toml``)."""
     path = Path(str(resources.files("pamarm") / "rigs" / name / "rig.toml"))
     if not path.is_file():
-        raise ConfigFileError(f"no built-in rig named {name!r}")
+        raise ConfigFileError(f"no built-in rig named {name!r}; built-in rigs: {', '.join(builtin_rigs())}")
     return path
 
 
+def resolve_rig_path(path: str | Path | None) -> Path:
+    """The rig file ``--rig`` means: a file, a folder holding ``rig.toml``, or the name of a
+    built-in rig (``tomori2013``, ``festo_dmsp20``, ...); ``None`` is the default built-in rig.
+    An existing path wins over a built-in name."""
+    if path is None:
+        return builtin_rig_path()
+    p = Path(path)
+    if p.is_dir() and (p / "rig.toml").is_file():
+        return p / "rig.toml"
+    if not p.exists() and str(path) in builtin_rigs():
+        return builtin_rig_path(str(path))
+    return p
+
+
 def read_rig_text(path: str | Path | None) -> tuple[str, str]:
-    """(text, source) of a rig file; ``None`` is the built-in rig."""
-    p = builtin_rig_path() if path is None else Path(path)
+    """(text, source) of a rig file; ``None`` is the built-in rig (see :func:`resolve_rig_path`)."""
+    p = resolve_rig_path(path)
     text = read_text_file(p, f"--rig {p}", "rig.toml file", ConfigFileError)
     return text, str(p)
 
@@ -53,20 +73,46 @@ def parse_overrides(items: list[str] | None) -> dict[str, dict]:
     return out
 
 
-def rig_from_toml(text: str, source: str = "<string>") -> Rig:
+def _read_force_map(data: dict, source: str, base: Path | None) -> None:
+    """Replace ``[muscle] force_map = "file.csv"`` by the map's columns (docs/muscles.md)."""
+    muscle = data.get("muscle")
+    if not isinstance(muscle, dict) or "force_map" not in muscle:
+        return
+    name = muscle.pop("force_map")
+    if not isinstance(name, str) or not name.strip():
+        raise ParameterError(f"muscle.force_map = {name!r}: expected the path of a force-map CSV file "
+                             f"(relative to the rig file)")
+    present = [k for k in ("map_pressure", "map_contraction", "map_force") if k in muscle]
+    if present:
+        raise ParameterError(f"muscle.force_map and muscle.{present[0]} are both given; give the map either as a "
+                             f"CSV file (force_map) or as lists (map_pressure, map_contraction, map_force)")
+    path = Path(name)
+    if not path.is_absolute():
+        if base is None:
+            raise ParameterError(f"muscle.force_map = {name!r}: a relative path needs a rig file to be relative to "
+                                 f"(rig read from {source})")
+        path = base / path
+    from pamarm.io.force_map import read_force_map
+
+    muscle.update(read_force_map(path, f"muscle.force_map {path}"))
+
+
+def rig_from_toml(text: str, source: str = "<string>", base: Path | None = None) -> Rig:
+    """A rig from TOML text; ``base`` is the folder a relative ``muscle.force_map`` is read from."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigFileError(f"{source}: not valid TOML ({exc})") from None
     if not data:
         raise ConfigFileError(f"{source}: the rig file is empty")
+    _read_force_map(data, source, base)
     return rig_from_dict(data)
 
 
 def load_rig(path: str | Path | None = None, overrides: list[str] | dict | None = None) -> Rig:
     """Load a rig file strictly and apply ``--set`` overrides (strings or a nested dict)."""
     text, source = read_rig_text(path)
-    rig = rig_from_toml(text, source)
+    rig = rig_from_toml(text, source, Path(source).parent)
     if overrides:
         changes = parse_overrides(overrides) if isinstance(overrides, list) else overrides
         rig = rig.replace(**changes)

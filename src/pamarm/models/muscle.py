@@ -32,6 +32,10 @@ _COMPLEX_STEP = 1e-30
 RUBBER_LAWS = ("linear", "plane_strain", "neo_hookean")
 PROFILES = ("arc", "sine")
 
+#: Contraction range in which the straight-fibre model is trusted for the pressure controller
+#: (model_spec §4); the other muscle models give their own (their table's range).
+STRAIGHT_FIBRE_RANGE = (0.01, 0.32)
+
 
 def rubber_energy_density(hoop_stretch, elastic_modulus, law):
     """Strain energy per unit undeformed volume of the membrane [J/m³] (model_spec §3.4).
@@ -161,7 +165,11 @@ class MuscleTable:
 
     Arrays (all of length ``n``): ``area`` a(ε) [m²], ``resistance`` b(ε) [N], ``area_slope``
     Ka(ε) = −da/dx [m], ``resistance_slope`` kb(ε) = −db/dx [N/m], ``volume`` V(ε) of all segments
-    [m³] (without dead volume). Per single muscle (n_p = 1).
+    [m³] (without dead volume). Per single muscle (n_p = 1). Every muscle model (straight fibre,
+    McKibben, a measured force map) is fed to the simulation through this one table.
+    ``operating_range`` is the open contraction interval in which the pressure controller trusts
+    the model; ``fit_residual`` [N] is the largest misfit of a measured map's affine fit (None for
+    a model in closed form).
     """
 
     eps_min: float
@@ -172,6 +180,8 @@ class MuscleTable:
     resistance_slope: np.ndarray
     volume: np.ndarray
     total_length: float
+    operating_range: tuple[float, float] = STRAIGHT_FIBRE_RANGE
+    fit_residual: float | None = None
 
     @property
     def n(self) -> int:

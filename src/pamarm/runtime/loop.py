@@ -157,7 +157,8 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
     period = rig.controller.sample_period
     pressure = setup.pressure
     tgt = pressure.target
-    brake = BrakeController(rig, tgt.area_slope_flexor, tgt.area_slope_extensor, setup.law)
+    brake = BrakeController(rig, tgt.area_slope_flexor, tgt.area_slope_extensor, setup.law,
+                            tgt.resistance_slope_flexor, tgt.resistance_slope_extensor)
     limiter = CommandLimiter(rig)
     use_rig_velocity = rig.sensors.velocity == "true"
     if use_rig_velocity and not backend.provides_velocity:

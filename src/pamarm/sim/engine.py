@@ -13,7 +13,8 @@ from pamarm import metrics as M
 from pamarm.control.laws import CS_SIZE, LAW_IDS, law_parameters
 from pamarm.control.pressure import PressureController
 from pamarm.models.driver import DS_SIZE, driver_vector
-from pamarm.models.muscle import MuscleGeometry, MuscleTable, build_muscle_table
+from pamarm.models.muscle import MuscleTable
+from pamarm.models.muscles import build_table
 from pamarm.models.sensors import NOISE_COLUMNS
 from pamarm.params import MuscleParams, PamarmError, Rig
 from pamarm.sim import kernel as K
@@ -49,17 +50,8 @@ class SimulationError(PamarmError, RuntimeError):
 
 @functools.lru_cache(maxsize=32)
 def muscle_table(params: MuscleParams) -> MuscleTable:
-    """The static muscle table for a muscle parameter set (cached: it depends on nothing else)."""
-    geometry = MuscleGeometry(
-        segment_length=params.segment_length,
-        n_segments=params.n_segments,
-        rest_radius=params.rest_radius,
-        wall_thickness=params.wall_thickness,
-        elastic_modulus=params.elastic_modulus,
-        rubber_law=params.rubber_law,
-        profile=params.profile,
-    )
-    return build_muscle_table(geometry, eps_min=params.eps_min, eps_max=params.eps_max, n=params.table_points)
+    """The static muscle table for a muscle parameter set, of its model (cached: it depends on nothing else)."""
+    return build_table(params)
 
 
 def plant_vector(rig: Rig, table: MuscleTable) -> np.ndarray:
@@ -121,7 +113,8 @@ class Setup:
         self.table = muscle_table(rig.muscle)
         self.pressure = PressureController(rig, self.table)
         tgt = self.pressure.target
-        self.law_params = law_parameters(rig, tgt.area_slope_flexor, tgt.area_slope_extensor)
+        self.law_params = law_parameters(rig, tgt.area_slope_flexor, tgt.area_slope_extensor,
+                                         tgt.resistance_slope_flexor, tgt.resistance_slope_extensor)
         mv, my = rig.brake.yield_map()
         self.map_voltage = np.asarray(mv, dtype=float)
         self.map_yield = np.asarray(my, dtype=float)

@@ -93,6 +93,21 @@ def case_row(sweep, selection, i: int) -> list[str]:
     return [_fmt(values[key], fmt) for _, key, fmt in CASE_COLUMNS]
 
 
+def _muscle_assumption(rig) -> str:
+    """The report's line on the muscle model (docs/muscles.md)."""
+    m = rig.muscle
+    if m.model == "mckibben":
+        return (f"The muscles are braided McKibben muscles, not the paper's straight-fibre ones: Chou–Hannaford's force "
+                f"with the Tondu–Lopez factor k = {m.end_factor:g} and a bladder term, the chamber volume from virtual "
+                f"work (docs/muscles.md).")
+    if m.model == "table":
+        return (f"The muscles are given by a measured force map ({len(m.map_force)} points), not the paper's "
+                f"straight-fibre model: fitted per contraction as F = a(eps) P - b(eps), the chamber volume from "
+                f"virtual work (docs/muscles.md).")
+    return ("The paper's static muscle model (mechanical equilibrium model) is not public: it is reconstructed "
+            "(arc-shaped bulges, hoop-only rubber strain, virtual work), see the model specification.")
+
+
 def _param_value(rig, key):
     section, name = key.split(".", 1)
     obj = getattr(rig, section)
@@ -214,15 +229,16 @@ def build_report(inp: ReportInputs) -> Document:
 
     doc.heading("Assumptions the result depends on")
     doc.bullets([
-        "The paper's static muscle model (mechanical equilibrium model) is not public: it is reconstructed "
-        "(arc-shaped bulges, hoop-only rubber strain, virtual work), see the model specification.",
+        _muscle_assumption(rig),
         "The pneumatic, damping and brake-lag constants are not in the paper: they are assumed, and the sonic "
         "conductance is calibrated so that the no-brake overshoot is about 10 deg. Fig 8 therefore matches the "
         "paper's no-brake ceiling by construction, not as independent evidence.",
         "The paper's link inertia (4.8e-6 kg m²) is implausible; the plant and W_k use "
         f"I = I_G + M2 l'G² + m_L l² = {rig.inertia:.4f} kg m².",
-        "Eq (13)'s denominator is read as theta_alpha (constant) and W_e uses the loaded muscle's K_i = Ka_i P_i "
-        "with Ka_i at the target contraction; F_L is the full gravity torque over r.",
+        "Eq (13)'s denominator is read as theta_alpha (constant) and W_e uses the loaded muscle's "
+        + ("K_i = Ka_i P_i with Ka_i" if rig.muscle.model == "straight_fibre" else
+           "own stiffness K_i = Ka_i P_i - kb_i with Ka_i and kb_i")
+        + " at the target contraction; F_L is the full gravity torque over r.",
         "The brake map is linear from 0–5 V to T_off … T_max; coil lag is first order; torque is speed-independent.",
     ])
     rows = []

@@ -1,0 +1,105 @@
+"""Reading and writing a muscle's force map: the CSV of the ``table`` muscle model (docs/muscles.md).
+
+The format:
+
+* lines starting with ``#`` are comments, blank lines are ignored;
+* the first other line is the header, three columns in any order: the gauge pressure, as
+  ``pressure_kpa``, ``pressure_bar``, ``pressure_mpa`` or ``pressure_pa``; the contraction, as
+  ``contraction`` (a ratio, 0.1 = 10 %) or ``contraction_pct`` (per cent); and ``force_n``;
+* every following line is one point of the map: finite numbers in the header's units. The points
+  of one pressure form that pressure's curve; they may come in any order.
+
+A rig file names the map with ``[muscle] force_map = "map.csv"`` (a path relative to the rig file);
+the loader reads it into ``muscle.map_pressure``, ``muscle.map_contraction`` and
+``muscle.map_force`` (SI), so the resolved rig (``config.toml`` of a run) carries the data itself.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+from pamarm._files import atomic_output, read_text_file
+from pamarm.params import PamarmError
+
+#: header name -> (quantity, factor to SI)
+COLUMNS = {
+    "pressure_pa": ("pressure", 1.0),
+    "pressure_kpa": ("pressure", 1e3),
+    "pressure_bar": ("pressure", 1e5),
+    "pressure_mpa": ("pressure", 1e6),
+    "contraction": ("contraction", 1.0),
+    "contraction_pct": ("contraction", 1e-2),
+    "force_n": ("force", 1.0),
+}
+QUANTITIES = ("pressure", "contraction", "force")
+#: the most points a map may have (a map is a few curves of tens of points; this bounds the work)
+MAX_POINTS = 100_000
+
+
+class ForceMapError(PamarmError, ValueError):
+    """A force-map CSV cannot be read or breaks the format (the message names line, column, value)."""
+
+
+def read_force_map(path: str | Path, label: str | None = None) -> dict[str, list[float]]:
+    """The map as ``{"map_pressure": [...], "map_contraction": [...], "map_force": [...]}`` in SI.
+
+    Raises :class:`ForceMapError` with one line naming the file, the line, the column and the value."""
+    p = Path(path)
+    where = label or str(p)
+    text = read_text_file(p, where, "force-map CSV file", ForceMapError, encoding="utf-8-sig")
+    header: list[str] | None = None
+    factors: list[tuple[str, float]] = []
+    out: dict[str, list[float]] = {q: [] for q in QUANTITIES}
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        try:
+            cells = [c.strip() for c in next(csv.reader([line]))]
+        except csv.Error as exc:
+            raise ForceMapError(f"{where}:{lineno}: not a valid CSV line ({exc})") from None
+        if header is None:
+            header = cells
+            seen = {}
+            for name in header:
+                if name not in COLUMNS:
+                    raise ForceMapError(f"{where}:{lineno}: unknown column {name!r}; known columns: {', '.join(COLUMNS)}")
+                quantity = COLUMNS[name][0]
+                if quantity in seen:
+                    raise ForceMapError(f"{where}:{lineno}: columns {seen[quantity]!r} and {name!r} both give the {quantity}")
+                seen[quantity] = name
+                factors.append(COLUMNS[name])
+            missing = [q for q in QUANTITIES if q not in seen]
+            if missing:
+                raise ForceMapError(f"{where}:{lineno}: the header has no {missing[0]} column (expected e.g. "
+                                    f"pressure_kpa,contraction,force_n)")
+            continue
+        if len(cells) != len(header):
+            raise ForceMapError(f"{where}:{lineno}: expected {len(header)} values (one per header column), got {len(cells)}")
+        for name, (quantity, factor), cell in zip(header, factors, cells):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise ForceMapError(f"{where}:{lineno}: column {name}: {cell!r} is not a number") from None
+            if not math.isfinite(v):
+                raise ForceMapError(f"{where}:{lineno}: column {name}: {cell!r} is not finite")
+            out[quantity].append(v * factor)
+        if len(out["force"]) > MAX_POINTS:
+            raise ForceMapError(f"{where}: more than {MAX_POINTS} points")
+    if header is None:
+        raise ForceMapError(f"{where}: no header line (expected pressure_kpa,contraction,force_n)")
+    if not out["force"]:
+        raise ForceMapError(f"{where}: the header is not followed by any point")
+    return {"map_pressure": out["pressure"], "map_contraction": out["contraction"], "map_force": out["force"]}
+
+
+def write_force_map(path: str | Path, pressure, contraction, force, comment: str = "") -> None:
+    """Write a map (SI columns) in the CSV format above: ``pressure_kpa,contraction,force_n``,
+    every value to full precision (atomically)."""
+    lines = [f"# {c}" for c in comment.splitlines()] if comment else []
+    lines.append("pressure_kpa,contraction,force_n")
+    lines += [f"{p / 1e3!r},{e!r},{f!r}" for p, e, f in zip(pressure, contraction, force)]
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text("\n".join(lines) + "\n")
