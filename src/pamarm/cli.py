@@ -13,7 +13,7 @@ import sys
 from pamarm import __version__
 from pamarm.params import PamarmError
 
-COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator")
+COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator", "muscle")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -54,3 +54,33 @@ def response_figure(result, title: str | None = None):
     ax2.legend(loc="upper right", fontsize=8)
     ax2.grid(alpha=0.3)
     return fig
+
+
+def force_map_figure(curves, title: str | None = None, points=None):
+    """Static force against contraction at several pressures, one panel per muscle.
+
+    ``curves``: list of (label, contraction array, {pressure [Pa]: force array [N]}); ``points``:
+    optional list (one per panel, or None) of (pressure, contraction, force) columns of a force map
+    to overlay as markers."""
+    plt = _plt()
+    n = len(curves)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.6), squeeze=False)
+    for i, (label, eps, forces) in enumerate(curves):
+        ax = axes[0][i]
+        for j, (p, f) in enumerate(sorted(forces.items())):
+            ax.plot(eps * 100, f, color=f"C{j % 10}", label=f"{p / 1e3:g} kPa")
+            if points is not None and points[i] is not None:
+                mp, me, mf = (list(c) for c in points[i])
+                sel = [k for k, q in enumerate(mp) if q == p]
+                ax.plot([me[k] * 100 for k in sel], [mf[k] for k in sel], "o", ms=3, color=f"C{j % 10}")
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("contraction [%]")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        if i == 0:
+            ax.set_ylabel("force [N]")
+        ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

@@ -22,7 +22,8 @@ def _finite(text: str) -> float:
 
 
 def add_rig_options(p: argparse.ArgumentParser, *, controller: bool = True) -> None:
-    p.add_argument("--rig", metavar="FILE", help="rig file (default: the built-in rig tomori2013)")
+    p.add_argument("--rig", metavar="FILE", help="rig file, folder holding rig.toml, or a shipped rig's name (tomori2013, "
+                                             "festo_dmsp20, mckibben_lab; default: tomori2013)")
     if controller:
         from pamarm.control.laws import LAW_IDS
 

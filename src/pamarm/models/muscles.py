@@ -48,3 +48,33 @@ def build_table(params: MuscleParams) -> MuscleTable:
                                      tolerance=params.map_tolerance, eps_min=params.eps_min, eps_max=params.eps_max,
                                      n=params.table_points)
     raise ValueError(f"muscle.model = {params.model!r} is not a known muscle model")
+
+
+def describe(params: MuscleParams, table: MuscleTable, max_pressure: float) -> dict:
+    """A muscle's static characteristics in SI (for ``pamarm muscle``): model, length, tabulated and
+    trusted contraction ranges; at the start of the trusted range the force at ``max_pressure`` and
+    the threshold pressure b/a; the contraction where the muscle goes slack at ``max_pressure``; the
+    chamber volume over the table; and a force map's largest misfit."""
+    import numpy as np
+
+    start = max(table.operating_range[0], table.eps_min)
+    a, b, ka, _, _ = (float(v) for v in table.interpolate(start))
+    force = table.force(max_pressure, table.eps, params.muscles_per_side)
+    slack = table.eps[(force <= 0.0) & (table.eps > start)]
+    return {
+        "model": params.model,
+        "length_m": table.total_length,
+        "muscles_per_side": params.muscles_per_side,
+        "eps_min": table.eps_min,
+        "eps_max": table.eps_max,
+        "operating_range": list(table.operating_range),
+        "max_pressure_pa": max_pressure,
+        "reference_contraction": start,
+        "force_at_max_pressure_n": params.muscles_per_side * max(0.0, a * max_pressure - b),
+        "threshold_pressure_pa": b / a,
+        "stiffness_slope_m": params.muscles_per_side * ka,
+        "slack_contraction_at_max_pressure": float(slack[0]) if slack.size else None,
+        "volume_min_m3": float(np.min(table.volume)),
+        "volume_max_m3": float(np.max(table.volume)),
+        "fit_residual_n": table.fit_residual,
+    }
