@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
 
 from pamarm.cli import main
 from pamarm.io.config import load_rig, rig_from_toml, rig_to_toml
@@ -202,7 +204,7 @@ def test_bad_csv_is_one_clear_line(tmp_path, text, pattern):
         read_force_map(path)
 
 
-def _table_rig_folder(tmp_path, lab, map_text=None):
+def table_rig_folder(tmp_path, lab, map_text=None):
     """A rig folder whose rig.toml names force_map = "map.csv" beside it."""
     columns = mckibben_map(lab, 0.02)
     rig = table_rig(lab, columns)
@@ -223,7 +225,7 @@ def _table_rig_folder(tmp_path, lab, map_text=None):
 
 
 def test_rig_file_reads_its_map_and_the_resolved_rig_carries_it(tmp_path, lab):
-    folder, rig = _table_rig_folder(tmp_path, lab)
+    folder, rig = table_rig_folder(tmp_path, lab)
     loaded = load_rig(folder / "rig.toml")
     assert loaded.muscle.model == "table" and len(loaded.muscle.map_force) == len(rig.muscle.map_force)
     np.testing.assert_allclose(loaded.muscle.map_pressure, rig.muscle.map_pressure, rtol=1e-15)
@@ -238,15 +240,69 @@ def test_rig_file_reads_its_map_and_the_resolved_rig_carries_it(tmp_path, lab):
 
 
 def test_cli_runs_a_table_rig_and_rejects_a_bad_map_in_one_line(tmp_path, lab, capsys):
-    folder, _ = _table_rig_folder(tmp_path, lab)
+    folder, _ = table_rig_folder(tmp_path, lab)
     assert main(["simulate", "--rig", str(folder), "--duration", "0.3", "--json"]) == 0
     capsys.readouterr()
-    bad, _ = _table_rig_folder(tmp_path / "bad", lab, map_text="pressure_kpa,contraction,force_n\n100,0,10\n200,0,20\n")
+    bad, _ = table_rig_folder(tmp_path / "bad", lab, map_text="pressure_kpa,contraction,force_n\n100,0,10\n200,0,20\n")
     assert main(["simulate", "--rig", str(bad), "--duration", "0.3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "too sparse" in err[0] and "Traceback" not in err[0]
-    missing, _ = _table_rig_folder(tmp_path / "missing", lab)
+    missing, _ = table_rig_folder(tmp_path / "missing", lab)
     (missing / "map.csv").unlink()
     assert main(["simulate", "--rig", str(missing), "--duration", "0.3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "muscle.force_map" in err[0] and "no such file" in err[0]
+
+
+@st.composite
+def _maps(draw):
+    """Maps near a real one (curves of a muscle that weakens with contraction, with noise, gaps and
+    slack ends) and plain junk points."""
+    if draw(st.integers(0, 4)) == 0:
+        points = draw(st.lists(st.tuples(st.sampled_from([0.0, 5e4, 1e5, 2e5, 3e5, 6e5]), st.floats(0.0, 0.4),
+                                         st.floats(0.0, 2000.0)), max_size=40))
+        return tuple(list(c) for c in zip(*points)) if points else ([], [], [])
+    clean = draw(st.booleans())  # a usable map (mostly), or one with the defects of real data
+    p, e, f = [], [], []
+    area, resistance = draw(st.floats(1e-3, 3e-3)), draw(st.floats(0.0, 30.0))
+    levels = [2e5, 3e5, 4e5, 6e5] if clean else [5e4, 1e5, 2e5, 3e5, 4e5, 6e5]
+    for pressure in draw(st.lists(st.sampled_from(levels), min_size=2 if clean else 1, max_size=4, unique=True)):
+        step = draw(st.sampled_from([0.01, 0.02, 0.04] if clean else [0.01, 0.02, 0.04, 0.06]))  # 0.06: too sparse
+        full = int(round(0.32 / step)) + 1
+        for k in range(full if clean or draw(st.integers(0, 5)) else draw(st.integers(2, full))):  # some cut short
+            c = k * step
+            noise = draw(st.floats(-0.01, 0.01) if clean else st.floats(-0.05, 0.05))
+            p.append(pressure), e.append(c)
+            f.append(max(0.0, area * pressure * (1 - c / 0.3) * (1 + noise) - resistance))
+    return p, e, f
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(columns=_maps(), top=st.floats(0.1, 0.25))
+def test_any_map_is_a_table_or_one_clear_error(lab, columns, top):
+    """Random maps (any pressures, contractions and forces): the rig is refused with a ParameterError,
+    or it gives a table with a positive pressure area, a finite stiffness and a rising volume."""
+    from pamarm.sim.engine import muscle_table
+
+    try:
+        t = muscle_table(table_rig(lab, columns, eps_max=top, tolerance=0.5).muscle)
+    except ParameterError as exc:
+        assert "muscle." in str(exc) and "\n" not in str(exc)
+        event("refused: " + str(exc)[:60])
+        return
+    event("a table")
+    assert np.all(t.area > 0) and np.all(np.isfinite(t.area_slope)) and np.all(np.isfinite(t.resistance_slope))
+    assert np.all(np.diff(t.volume) > 0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(text=st.text(alphabet="pressure_kpacontrif,0123456789.-e\n# ", max_size=200))
+def test_csv_reader_raises_only_its_own_error(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("fuzz") / "map.csv"
+    path.write_text(text)
+    try:
+        out = read_force_map(path)
+    except ForceMapError as exc:
+        assert "\n" not in str(exc)
+        return
+    assert len(out["map_pressure"]) == len(out["map_contraction"]) == len(out["map_force"]) > 0

@@ -17,13 +17,13 @@ from pamarm.control.pressure import InfeasibleError, solve_pressures
 from pamarm.io.config import builtin_rig_path, builtin_rigs, load_rig, rig_from_toml, rig_to_toml
 from pamarm.models import mckibben as MK
 from pamarm.models.arm import gravity_torque
-from pamarm.models.force_map import force_map_of
 from pamarm.models.muscle import MuscleGeometry, build_muscle_table
 from pamarm.models.muscles import mckibben_muscle
 from pamarm.models.sensors import FRAME_ANGLE, FRAME_FORCE_FLEXOR, FRAME_PRESSURE_FLEXOR, FRAME_SIZE
 from pamarm.sim import kernel as K
 from pamarm.sim.engine import Setup, muscle_table, simulate
 from pamarm.sim.reference import agreement, simulate_reference
+from test_force_map import table_rig, table_rig_folder  # a table copy of a McKibben rig
 
 DEG = math.pi / 180.0
 TOP = pathlib.Path(__file__).resolve().parents[1] / "rigs"
@@ -177,24 +177,11 @@ def test_lockstep_runtime_reproduces_the_simulation_on_the_presets(preset):
 
 def test_a_force_map_copy_of_the_mckibben_preset_gives_its_step_response(tmp_path):
     """The lab preset against a ``table`` copy of it: the map of its McKibben muscle at 50 kPa and
-    0.02 contraction steps (as digitised from a datasheet), written and read as CSV."""
-    from pamarm.io.force_map import write_force_map
-
+    0.02 contraction steps (as digitised from a datasheet), written as CSV and read by the rig file."""
     lab = load_rig("mckibben_lab")
-    m = mckibben_muscle(lab.muscle)
-    columns = force_map_of(lambda p, e: MK.force(p, e, m), np.arange(5e4, 5e5 + 1, 5e4),
-                           np.round(np.arange(0.0, 0.301, 0.02), 9))
-    write_force_map(tmp_path / "map.csv", *columns)
-    d = lab.to_dict()
-    muscle = {k: d["muscle"][k] for k in ("rest_radius", "rest_length", "fibre_stiffness", "muscles_per_side",
-                                          "eps_min", "table_points")}
-    muscle.update(model="table", map_tolerance=0.001, eps_max=0.26)
-    d["muscle"] = muscle
-    import tomli_w
-
-    text = tomli_w.dumps(d).replace("[muscle]\n", '[muscle]\nforce_map = "map.csv"\n', 1)
-    (tmp_path / "rig.toml").write_text(text)
-    copy = load_rig(tmp_path)
+    folder, _ = table_rig_folder(tmp_path, lab)
+    copy = load_rig(folder)
+    assert copy.muscle.model == "table"
     for law in ("none", "energy"):
         a, b = simulate(lab.replace(controller={"law": law})), simulate(copy.replace(controller={"law": law}))
         rms = math.degrees(math.sqrt(np.mean((a["theta"] - b["theta"]) ** 2)))
@@ -241,14 +228,9 @@ def test_pamarm_muscle_describes_a_rig_and_writes_a_map_that_makes_a_table_copy(
     # the written map is a table copy of the muscle
     from pamarm.io.force_map import read_force_map
 
-    d = lab.to_dict()
-    muscle = {k: d["muscle"][k] for k in ("rest_radius", "rest_length", "fibre_stiffness", "muscles_per_side",
-                                          "eps_min", "table_points")}
-    muscle.update(model="table", map_tolerance=1e-3, eps_max=0.26, **read_force_map(out / "force_map.csv"))
-    d["muscle"] = muscle
-    from pamarm.params import rig_from_dict
-
-    copy = muscle_table(rig_from_dict(d).muscle)
+    columns = read_force_map(out / "force_map.csv")
+    copy = muscle_table(table_rig(lab, (columns["map_pressure"], columns["map_contraction"], columns["map_force"]),
+                                  tolerance=1e-3).muscle)
     e = copy.eps
     assert np.max(np.abs(copy.force(3e5, e) - MK.force(3e5, e, m))) < 1e-4 * info["force_at_max_pressure_n"]
     assert main(["muscle", "--rig", "tomori2013"]) == 0
