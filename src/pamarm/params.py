@@ -296,7 +296,6 @@ class MuscleParams(_Section):
     table_points: int = _p("", 50, 100000, "points of the uniform contraction table", integer=True)
 
     def _check(self):
-        own = []
         for f in dataclasses.fields(self):
             models = f.metadata.get("models")
             if not models:
@@ -304,7 +303,6 @@ class MuscleParams(_Section):
             value = getattr(self, f.name)
             present = value is not None and value != ()
             if self.model in models:
-                own.append(f.name)
                 if not present:
                     m = f.metadata
                     allowed = f"one of {', '.join(m['choices'])}" if "choices" in m else _fmt_range(m)
@@ -351,11 +349,6 @@ class MuscleParams(_Section):
         if self.model == "straight_fibre":
             return self.n_segments * self.segment_length
         return self.rest_length
-
-    def model_keys(self) -> tuple[str, ...]:
-        """The keys of the chosen muscle model (besides the ones every model has)."""
-        return tuple(f.name for f in dataclasses.fields(self)
-                     if self.model in f.metadata.get("models", (self.model,)) and f.metadata.get("models"))
 
 
 @dataclass(frozen=True, kw_only=True)

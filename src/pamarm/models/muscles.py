@@ -13,6 +13,8 @@ pneumatics and the brake laws use.
 
 from __future__ import annotations
 
+import numpy as np
+
 from pamarm.models.force_map import build_force_map_table
 from pamarm.models.mckibben import McKibbenMuscle, build_mckibben_table
 from pamarm.models.muscle import MuscleGeometry, MuscleTable, build_muscle_table
@@ -55,8 +57,6 @@ def describe(params: MuscleParams, table: MuscleTable, max_pressure: float) -> d
     trusted contraction ranges; at the start of the trusted range the force at ``max_pressure`` and
     the threshold pressure b/a; the contraction where the muscle goes slack at ``max_pressure``; the
     chamber volume over the table; and a force map's largest misfit."""
-    import numpy as np
-
     start = max(table.operating_range[0], table.eps_min)
     a, b, ka, _, _ = (float(v) for v in table.interpolate(start))
     force = table.force(max_pressure, table.eps, params.muscles_per_side)
