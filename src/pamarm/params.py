@@ -14,7 +14,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from pamarm._text import excerpt, number_text, parse_float, parse_int, printable
+
 DEG = math.pi / 180.0
+#: At most this many integration steps per control sample (sim.dt >= sample_period / this). Far
+#: beyond any useful resolution (the default is 5), it keeps the step counts of a run within the
+#: integers the compiled kernel counts with: sim.dt = 1e-300 would otherwise pass its range check
+#: and fail inside the kernel.
+MAX_STEPS_PER_SAMPLE = 1_000_000
 
 
 class PamarmError(Exception):
@@ -41,6 +48,8 @@ def _fmt_range(meta: dict) -> str:
     lo, hi = meta["bounds"]
     left = "(" if meta.get("open_lo") else "["
     unit = f" {meta['unit']}" if meta["unit"] else ""
+    if meta.get("integer"):  # exact: the largest seed is 9223372036854775807, not 9.22337e+18
+        return f"{left}{int(lo)}, {int(hi)}]{unit}"
     return f"{left}{lo:g}, {hi:g}]{unit}"
 
 
@@ -48,10 +57,13 @@ def _check_number(section: str, name: str, value: Any, meta: dict) -> float | in
     key = f"{section}.{name}"
     unit = f" {meta['unit']}" if meta["unit"] else ""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{key} = {value!r}: expected a number in {_fmt_range(meta)}, got {type(value).__name__}")
+        raise ParameterError(f"{key} = {excerpt(value)}: expected a number in {_fmt_range(meta)}, "
+                             f"got {type(value).__name__}")
     if meta.get("integer"):
         if isinstance(value, float) and not value.is_integer():
-            raise ParameterError(f"{key} = {value!r}: expected an integer in {_fmt_range(meta)}")
+            raise ParameterError(f"{key} = {excerpt(value)}: expected an integer in {_fmt_range(meta)}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ParameterError(f"{key} = {value}{unit} is not finite; allowed range {_fmt_range(meta)}")
         value = int(value)
     else:
         value = float(value)
@@ -63,7 +75,7 @@ def _check_number(section: str, name: str, value: Any, meta: dict) -> float | in
         if meta["unit"] == "rad":  # angles are typed in degrees on the command line
             left = "(" if meta.get("open_lo") else "["
             in_deg = f"; in degrees: {value / DEG:.6g} outside {left}{lo / DEG:.6g}, {hi / DEG:.6g}]"
-        raise ParameterError(f"{key} = {value:g}{unit} is outside the allowed range {_fmt_range(meta)}{in_deg}")
+        raise ParameterError(f"{key} = {number_text(value)}{unit} is outside the allowed range {_fmt_range(meta)}{in_deg}")
     return value
 
 
@@ -75,10 +87,10 @@ def _validate(obj) -> None:
         key = f"{section}.{f.name}"
         if "choices" in meta:
             if value not in meta["choices"]:
-                raise ParameterError(f"{key} = {value!r} is not one of {', '.join(meta['choices'])}")
+                raise ParameterError(f"{key} = {excerpt(value)} is not one of {', '.join(meta['choices'])}")
         elif meta.get("table"):
             if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-                raise ParameterError(f"{key} = {value!r}: expected a list of numbers in {_fmt_range(meta)}")
+                raise ParameterError(f"{key} = {excerpt(value)}: expected a list of numbers in {_fmt_range(meta)}")
             checked = tuple(_check_number(section, f"{f.name}[{i}]", v, meta) for i, v in enumerate(value))
             object.__setattr__(obj, f.name, checked)
         else:
@@ -123,7 +135,9 @@ class MuscleParams(_Section):
     muscles_per_side: int = _p("", 1, 10, "muscles in parallel on each side, n_p (sharing one valve)", integer=True)
     eps_min: float = _p("", 1e-6, 0.05, "lowest tabulated contraction ratio")
     eps_max: float = _p("", 0.1, 0.95, "highest tabulated contraction ratio (clamp)")
-    table_points: int = _p("", 50, 100000, "points of the uniform contraction table", integer=True)
+    # 10,000 points are 3.5e-5 apart in contraction, far below any effect on a run; each point costs
+    # about 1 ms to build, so the old bound (100,000) meant 100 s before the first step
+    table_points: int = _p("", 50, 10000, "points of the uniform contraction table", integer=True)
 
     def _check(self):
         if self.eps_min >= self.eps_max:
@@ -224,11 +238,12 @@ class BrakeParams(_Section):
                     f"(got {len(v)} and {len(t)})"
                 )
             if any(b <= a for a, b in zip(v, v[1:])):
-                raise ParameterError(f"brake.map_voltage = {list(v)} must be strictly increasing")
+                raise ParameterError(f"brake.map_voltage = {excerpt(list(v))} must be strictly increasing")
             if any(b < a for a, b in zip(t, t[1:])):
-                raise ParameterError(f"brake.map_torque = {list(t)} must be non-decreasing")
+                raise ParameterError(f"brake.map_torque = {excerpt(list(t))} must be non-decreasing")
             if v[0] != 0.0 or abs(v[-1] - self.max_voltage) > 1e-12:
-                raise ParameterError(f"brake.map_voltage = {list(v)} must run from 0 to brake.max_voltage = {self.max_voltage:g} V")
+                raise ParameterError(f"brake.map_voltage = {excerpt(list(v))} must run from 0 to "
+                                     f"brake.max_voltage = {self.max_voltage:g} V")
 
     def yield_map(self) -> tuple[list[float], list[float]]:
         """(voltage, yield torque above T_off) points of the drive map; linear: two points."""
@@ -362,6 +377,7 @@ class Rig:
 
     def _check(self):
         s, c, t, a = self.sim, self.controller, self.task, self.arm
+        check_steps_per_sample(s.dt, c.sample_period)
         if s.dt > c.sample_period * (1 + 1e-12):
             raise ParameterError(
                 f"sim.dt = {s.dt:g} s is larger than controller.sample_period = {c.sample_period:g} s; "
@@ -443,8 +459,20 @@ class Rig:
 
 
 def _printable(name: str) -> str:
-    """A key as typed, or quoted with escapes if it holds control characters (one-line messages)."""
-    return name if name.isprintable() else repr(name)
+    """A key as typed, or quoted with escapes if it holds control characters (one-line messages);
+    a long one is cut."""
+    return name if name.isprintable() and len(name) <= 60 else excerpt(name)
+
+
+def check_steps_per_sample(dt: float, sample_period: float) -> None:
+    """Refuse a step so small that a control sample would need more than
+    :data:`MAX_STEPS_PER_SAMPLE` steps (checked before any count is formed from the ratio)."""
+    if not dt * MAX_STEPS_PER_SAMPLE >= sample_period * (1 - 1e-12):
+        raise ParameterError(
+            f"sim.dt = {dt:g} s would take {sample_period / dt:.3g} steps per controller.sample_period = "
+            f"{sample_period:g} s; allowed: at most {MAX_STEPS_PER_SAMPLE:,} steps per sample "
+            f"(sim.dt >= {sample_period / MAX_STEPS_PER_SAMPLE:g} s)"
+        )
 
 
 def rig_from_dict(data: dict) -> Rig:
@@ -489,34 +517,44 @@ def parameter_info() -> list[dict]:
 def field_metadata(key: str, label: str | None = None) -> dict:
     """The metadata (unit, bounds or choices, doc) of ``section.key``; a :class:`ParameterError`
     naming ``label`` (default: the key) and the known sections or keys if there is none."""
-    label = key if label is None else label
+    label = printable(key if label is None else label, 120)
     if "." not in key:
         raise ParameterError(f"{label}: expected section.key, e.g. brake.coil_time_constant")
     section, name = key.split(".", 1)
     if section not in SECTIONS:
-        raise ParameterError(f"{label}: unknown section {section!r}; known: {', '.join(SECTIONS)}")
+        raise ParameterError(f"{label}: unknown section {excerpt(section)}; known: {', '.join(SECTIONS)}")
     fields_ = {f.name: f for f in dataclasses.fields(SECTIONS[section])}
     if name not in fields_:
-        raise ParameterError(f"{label}: unknown key {key}; known keys of [{section}]: {', '.join(fields_)}")
+        raise ParameterError(f"{label}: unknown key {section}.{_printable(name)}; known keys of [{section}]: "
+                             f"{', '.join(fields_)}")
     return fields_[name].metadata
 
 
 def coerce_override(key: str, text: str) -> Any:
-    """Parse the VALUE of ``--set section.key=VALUE`` into the field's type."""
+    """Parse the VALUE of ``--set section.key=VALUE`` into the field's type: a choice as given, an
+    integer field exactly (``sensors.seed=9223372036854775807``), a number in plain ASCII notation
+    (``1_0`` and full-width digits are refused, as TOML refuses them)."""
+    shown = f"--set {printable(key, 120)}={printable(text, 80)}"
     if "." not in key:
-        raise ParameterError(f"--set {key}={text}: expected section.key=value, e.g. brake.coil_time_constant=0.005")
+        raise ParameterError(f"{shown}: expected section.key=value, e.g. brake.coil_time_constant=0.005")
     meta = field_metadata(key, f"--set {key}")
     if "choices" in meta:
         return text
     if meta.get("table"):
         try:
-            return [float(v) for v in text.split(",") if v.strip()]
+            return [parse_float(v.strip()) for v in text.split(",") if v.strip()]
         except ValueError:
-            raise ParameterError(f"--set {key}={text}: expected comma-separated numbers ({meta['unit']})") from None
+            raise ParameterError(f"{shown}: expected comma-separated numbers ({meta['unit']})") from None
+    if meta.get("integer"):
+        try:
+            return parse_int(text)
+        except ValueError:
+            try:
+                return parse_float(text)  # 2.5, nan: the range check names what is allowed
+            except ValueError:
+                pass
+            raise ParameterError(f"{shown}: expected an integer in {_fmt_range(meta)}") from None
     try:
-        value = float(text)
+        return parse_float(text)
     except ValueError:
-        raise ParameterError(f"--set {key}={text}: expected a number in {_fmt_range(meta)}") from None
-    if meta.get("integer") and value.is_integer():
-        return int(value)
-    return value
+        raise ParameterError(f"{shown}: expected a number in {_fmt_range(meta)}") from None

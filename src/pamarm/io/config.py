@@ -9,7 +9,8 @@ from pathlib import Path
 
 import tomli_w
 
-from pamarm._files import read_text_file
+from pamarm._files import RIG_FILE_LIMIT, read_text_file
+from pamarm._text import printable
 from pamarm.params import ParameterError, PamarmError, Rig, coerce_override, rig_from_dict
 
 BUILTIN_RIG = "tomori2013"
@@ -30,7 +31,8 @@ def builtin_rig_path(name: str = BUILTIN_RIG) -> Path:
 def read_rig_text(path: str | Path | None) -> tuple[str, str]:
     """(text, source) of a rig file; ``None`` is the built-in rig."""
     p = builtin_rig_path() if path is None else Path(path)
-    text = read_text_file(p, f"--rig {p}", "rig.toml file", ConfigFileError)
+    text = read_text_file(p, f"--rig {printable(str(p), 200)}", "rig.toml file", ConfigFileError, limit=RIG_FILE_LIMIT,
+                          encoding="utf-8-sig")  # a byte-order mark, as some Windows editors write, is not TOML
     return text, str(p)
 
 
@@ -38,15 +40,16 @@ def parse_overrides(items: list[str] | None) -> dict[str, dict]:
     """``["brake.coil_time_constant=0.005", ...]`` to ``{"brake": {"coil_time_constant": 0.005}}``."""
     out: dict[str, dict] = {}
     for item in items or []:
+        shown = printable(item, 120)
         if not item.isprintable():
-            raise ParameterError(f"--set {item!r}: contains a control character (such as a newline); "
+            raise ParameterError(f"--set {shown}: contains a control character (such as a newline); "
                                  f"expected section.key=value, e.g. sim.dt=5e-5")
         if "=" not in item:
-            raise ParameterError(f"--set {item}: expected section.key=value, e.g. sim.dt=5e-5")
+            raise ParameterError(f"--set {shown}: expected section.key=value, e.g. sim.dt=5e-5")
         key, text = item.split("=", 1)
         key, text = key.strip(), text.strip()
         if not text:
-            raise ParameterError(f"--set {item}: the value is empty")
+            raise ParameterError(f"--set {shown}: the value is empty")
         value = coerce_override(key, text)
         section, name = key.split(".", 1)
         out.setdefault(section, {})[name] = value
@@ -57,9 +60,9 @@ def rig_from_toml(text: str, source: str = "<string>") -> Rig:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigFileError(f"{source}: not valid TOML ({exc})") from None
+        raise ConfigFileError(f"{printable(source, 200)}: not valid TOML ({printable(str(exc), 200)})") from None
     if not data:
-        raise ConfigFileError(f"{source}: the rig file is empty")
+        raise ConfigFileError(f"{printable(source, 200)}: the rig file is empty")
     return rig_from_dict(data)
 
 

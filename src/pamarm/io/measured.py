@@ -23,12 +23,14 @@ from __future__ import annotations
 import csv
 import math
 import re
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from pamarm._files import read_text_file
+from pamarm._files import CSV_FILE_LIMIT, read_text_file
+from pamarm._text import excerpt, is_plain_number, printable
 from pamarm.params import PamarmError
 from pamarm.sim import signals as S
 
@@ -73,27 +75,33 @@ class MeasuredRun:
                            dict(self.metadata))
 
 
-def _read_text(path: Path) -> str:
-    return read_text_file(path, str(path), "CSV file", MeasuredRunError, encoding="utf-8-sig")
+def _read_text(path: Path, limit: int) -> str:
+    return read_text_file(path, printable(str(path), 200), "CSV file", MeasuredRunError, encoding="utf-8-sig",
+                          limit=limit, limit_hint="--max-input-mb raises it")
 
 
 def _known_list() -> str:
     return ", ".join(KNOWN_COLUMNS)
 
 
-def load_measured_run(path: str | Path) -> MeasuredRun:
-    """Read and validate a measured-run CSV (format in the module docstring and the README).
+def load_measured_run(path: str | Path, *, limit: int = CSV_FILE_LIMIT) -> MeasuredRun:
+    """Read and validate a measured-run CSV (format in the module docstring and the README) of at
+    most ``limit`` bytes.
 
     Raises :class:`MeasuredRunError` with a one-line message naming the file, the line, the column
     and the value at fault.
     """
     p = Path(path)
-    text = _read_text(p)
+    text = _read_text(p, limit)
+    where = printable(str(p), 200)
     metadata: dict[str, str] = {}
     header: list[str] | None = None
     header_line = 0
-    rows: list[list[float]] = []
+    values = array("d")  # row after row: 8 bytes a value, not a Python float each
+    n_rows = 0
+    t_prev = -math.inf
     lines = text.splitlines()
+    del text
     for lineno, line in enumerate(lines, start=1):
         stripped = line.strip()
         if not stripped:
@@ -106,50 +114,52 @@ def load_measured_run(path: str | Path) -> MeasuredRun:
         try:
             cells = [c.strip() for c in next(csv.reader([line]))]
         except csv.Error as exc:  # e.g. a field longer than the csv module's limit
-            raise MeasuredRunError(f"{p}:{lineno}: not a valid CSV line ({exc})") from None
+            raise MeasuredRunError(f"{where}:{lineno}: not a valid CSV line ({exc})") from None
         if header is None:
             header, header_line = cells, lineno
             seen: set[str] = set()
             for name in header:
                 if name == "":
-                    raise MeasuredRunError(f"{p}:{lineno}: the header has an empty column name")
+                    raise MeasuredRunError(f"{where}:{lineno}: the header has an empty column name")
                 if name not in KNOWN_COLUMNS:
-                    raise MeasuredRunError(f"{p}:{lineno}: unknown column {name!r}; known columns: {_known_list()}")
+                    raise MeasuredRunError(f"{where}:{lineno}: unknown column {excerpt(name)}; known columns: "
+                                           f"{_known_list()}")
                 if name in seen:
-                    raise MeasuredRunError(f"{p}:{lineno}: column {name!r} appears twice in the header")
+                    raise MeasuredRunError(f"{where}:{lineno}: column {name!r} appears twice in the header")
                 seen.add(name)
             for name in REQUIRED_COLUMNS:
                 if name not in seen:
-                    raise MeasuredRunError(f"{p}:{lineno}: the required column {name!r} is missing "
+                    raise MeasuredRunError(f"{where}:{lineno}: the required column {name!r} is missing "
                                            f"(required: {', '.join(REQUIRED_COLUMNS)})")
             time_col = header.index("time_s")
             continue
         if len(cells) != len(header):
-            raise MeasuredRunError(f"{p}:{lineno}: expected {len(header)} values (one per header column), "
+            raise MeasuredRunError(f"{where}:{lineno}: expected {len(header)} values (one per header column), "
                                    f"got {len(cells)}")
-        values = []
         for name, cell in zip(header, cells):
             try:
+                if not is_plain_number(cell):  # float() would read 1_0 and full-width digits
+                    raise ValueError
                 v = float(cell)
             except ValueError:
-                raise MeasuredRunError(f"{p}:{lineno}: column {name}: {cell!r} is not a number") from None
+                raise MeasuredRunError(f"{where}:{lineno}: column {name}: {excerpt(cell)} is not a number") from None
             if not math.isfinite(v):
-                raise MeasuredRunError(f"{p}:{lineno}: column {name}: {cell!r} is not finite")
+                raise MeasuredRunError(f"{where}:{lineno}: column {name}: {excerpt(cell)} is not finite")
             values.append(v)
-        rows.append(values)
-        if len(rows) > 1:
-            t, t_prev = values[time_col], rows[-2][time_col]
-            if not t > t_prev:
-                raise MeasuredRunError(f"{p}:{lineno}: column time_s: {cell_text(t)} s does not increase "
-                                       f"(previous sample {cell_text(t_prev)} s); time must be strictly increasing")
+        n_rows += 1
+        t = values[-len(header) + time_col]
+        if not t > t_prev:
+            raise MeasuredRunError(f"{where}:{lineno}: column time_s: {cell_text(t)} s does not increase "
+                                   f"(previous sample {cell_text(t_prev)} s); time must be strictly increasing")
+        t_prev = t
     if header is None:
-        raise MeasuredRunError(f"{p}: no header line (expected columns such as {', '.join(REQUIRED_COLUMNS)})")
-    if not rows:
-        raise MeasuredRunError(f"{p}:{header_line}: the header is not followed by any data")
-    data = np.array(rows, dtype=float)
+        raise MeasuredRunError(f"{where}: no header line (expected columns such as {', '.join(REQUIRED_COLUMNS)})")
+    if not n_rows:
+        raise MeasuredRunError(f"{where}:{header_line}: the header is not followed by any data")
+    data = np.frombuffer(values, dtype=float).reshape(n_rows, len(header))
     time = data[:, header.index("time_s")]
     if np.count_nonzero(time >= 0.0) < 2:
-        raise MeasuredRunError(f"{p}: fewer than two samples at or after time 0 (the step command); "
+        raise MeasuredRunError(f"{where}: fewer than two samples at or after time 0 (the step command); "
                                f"time runs from {cell_text(time[0])} to {cell_text(time[-1])} s")
     columns = {}
     for j, name in enumerate(header):

@@ -16,6 +16,7 @@ skipped and reported. The dissipation section of a scenario is clipped to its sp
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -107,43 +108,47 @@ def default_scenarios(rig: Rig) -> list[Scenario]:
 
 
 _SCENARIO_KEYS = {"name": str, "load_n": float, "target_deg": float, "stiffness_nm_per_deg": float}
+_SCENARIO_NAME = re.compile(r"[\w .+=()-]{1,64}")
 
 
 def load_scenarios(path: str | Path) -> list[Scenario]:
     """Read a scenario file: TOML with ``[[scenario]]`` tables of ``name``, ``load_n``,
     ``target_deg`` and ``stiffness_nm_per_deg`` (units at the boundary, as in the CLI options)."""
+    from pamarm._files import read_text_file
+    from pamarm._text import excerpt, printable
+
     p = Path(path)
+    label = f"--scenarios {printable(str(p), 200)}"
+    text = read_text_file(p, label, "TOML file of [[scenario]] tables", ParameterError, encoding="utf-8-sig")
     try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ParameterError(f"--scenarios {p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"--scenarios {p}: cannot be read ({exc})") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"--scenarios {p}: not valid TOML ({exc})") from None
+        raise ParameterError(f"{label}: not valid TOML ({exc})") from None
     entries = data.get("scenario")
     extra = sorted(set(data) - {"scenario"})
     if extra:
-        raise ParameterError(f"--scenarios {p}: unknown key {extra[0]!r}; expected [[scenario]] tables")
+        raise ParameterError(f"{label}: unknown key {excerpt(extra[0])}; expected [[scenario]] tables")
     if not isinstance(entries, list) or not entries:
-        raise ParameterError(f"--scenarios {p}: expected at least one [[scenario]] table")
+        raise ParameterError(f"{label}: expected at least one [[scenario]] table")
     out, names = [], set()
     for i, e in enumerate(entries):
-        where = f"--scenarios {p}: scenario {i + 1}"
+        where = f"{label}: scenario {i + 1}"
         if not isinstance(e, dict):
             raise ParameterError(f"{where}: expected a table")
         unknown = sorted(set(e) - set(_SCENARIO_KEYS))
         if unknown:
-            raise ParameterError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(_SCENARIO_KEYS)}")
+            raise ParameterError(f"{where}: unknown key {excerpt(unknown[0])}; allowed: {', '.join(_SCENARIO_KEYS)}")
         missing = [k for k in _SCENARIO_KEYS if k not in e]
         if missing:
             raise ParameterError(f"{where}: missing key {missing[0]!r}")
         for k, typ in _SCENARIO_KEYS.items():
             v = e[k]
             if typ is float and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
-                raise ParameterError(f"{where}: {k} = {v!r} must be a finite number")
-            if typ is str and (not isinstance(v, str) or not v):
-                raise ParameterError(f"{where}: name = {v!r} must be a non-empty string")
+                raise ParameterError(f"{where}: {k} = {excerpt(v)} must be a finite number")
+            # the name goes into tables, figures and Markdown: plain words, no markup or terminal codes
+            if typ is str and (not isinstance(v, str) or not _SCENARIO_NAME.fullmatch(v)):
+                raise ParameterError(f"{where}: name = {excerpt(v)} must be 1 to 64 letters, digits, spaces or "
+                                     f"._+-=()")
         if e["name"] in names:
             raise ParameterError(f"{where}: name {e['name']!r} is used twice")
         names.add(e["name"])
