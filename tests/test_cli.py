@@ -29,7 +29,9 @@ def test_simulate_out_writes_loadable_files(tmp_path):
     p = run("simulate", "--controller", "none", "--duration", "1", "--out", str(out))
     assert p.returncode == 0, p.stderr
     names = sorted(os.listdir(out))
-    assert names == ["config.toml", "metrics.json", "response.png", "timeseries.csv"]
+    assert names == [".pamarm-manifest.json", "config.toml", "metrics.json", "response.png", "timeseries.csv"]
+    manifest = json.loads((out / ".pamarm-manifest.json").read_text())  # the set, file by file
+    assert sorted(manifest["files"]) == names[1:] and manifest["command"][1:3] == ["simulate", "--controller"]
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
     for col in ["time_s", "theta_deg", "omega_rad_s", "p_flexor_kpa", "p_extensor_kpa", "f_flexor_n", "f_extensor_n",
                 "brake_cmd_v", "tau_muscle_nm", "tau_brake_nm", "tau_damping_nm", "tau_gravity_nm",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from pamarm._text import excerpt, parse_float, parse_int
 from pamarm.io.config import load_rig, parse_overrides
 from pamarm.params import ParameterError, Rig
 
@@ -13,12 +14,52 @@ DEG = math.pi / 180.0
 
 def _finite(text: str) -> float:
     try:
-        v = float(text)
+        v = parse_float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a number, got {excerpt(text)}") from None
     if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {excerpt(text)}")
     return v
+
+
+finite_number = _finite
+
+
+def integer(lo: int, hi: int):
+    """An argparse type: an integer in [lo, hi], in plain digits (``1_0`` and full-width digits
+    are refused, as they are in the rig file)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = parse_int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {excerpt(text)}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {excerpt(v)}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def add_input_limit_option(p: argparse.ArgumentParser) -> None:
+    from pamarm._files import CSV_FILE_LIMIT
+
+    p.add_argument("--max-input-mb", type=integer(1, 1_000_000), default=CSV_FILE_LIMIT // 2**20, metavar="MB",
+                   help=f"largest measured-run CSV to read, in MiB (default {CSV_FILE_LIMIT // 2**20})")
+
+
+def input_limit(args) -> int:
+    """The measured-run CSV size limit of ``--max-input-mb``, in bytes."""
+    return args.max_input_mb * 2**20
+
+
+def add_cost_option(p: argparse.ArgumentParser) -> None:
+    from pamarm import cost
+
+    p.add_argument(cost.ALLOW_FLAG, dest="allow_large", action="store_true",
+                   help=f"run even when a run needs more than {cost.MAX_STEPS:.0e} integration steps or more than "
+                        f"{cost.MAX_MEMORY_BYTES // 2**30} GiB (or half the machine's memory) for its signals")
 
 
 def add_rig_options(p: argparse.ArgumentParser, *, controller: bool = True) -> None:

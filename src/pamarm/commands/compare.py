@@ -5,7 +5,10 @@ from __future__ import annotations
 import json
 import sys
 
-from pamarm.commands.common import add_rig_options, rig_from_args
+from pamarm.commands.common import add_cost_option, add_rig_options, rig_from_args
+
+FILES = ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png", "responses.png", "driver.png",
+         "runs.parquet")
 
 
 def add_parser(sub) -> None:
@@ -25,6 +28,7 @@ def add_parser(sub) -> None:
                         "and runs.parquet")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     p.add_argument("--no-plot", action="store_true", help="with --out, skip the figures")
+    add_cost_option(p)
     p.set_defaults(func=run)
 
 
@@ -65,20 +69,32 @@ def parse_laws(text: str | None) -> list[str] | None:
 
 
 def run(args) -> int:
-    from pamarm.study import compare as C
-    from pamarm.io.output import atomic_write_text, json_safe, prepare_dir
+    import contextlib
+
+    from pamarm import cost
+    from pamarm._files import OutputFolder
 
     rig = rig_from_args(args)
     laws = parse_laws(args.laws)
+    from pamarm.study import compare as C
+
     scenarios = C.load_scenarios(args.scenarios) if args.scenarios else None
-    if args.out:
-        out = prepare_dir(args.out, ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png",
-                                     "responses.png", "driver.png", "runs.parquet"))
+    cost.check_rig(rig, allow_large=args.allow_large, what="each run of the comparison")
+    command = ["pamarm", *sys.argv[1:]]
+    # the folder is locked and checked before the study, and its files are replaced together at the end
+    with OutputFolder(args.out, FILES, command=command) if args.out else contextlib.nullcontext() as out:
+        return _run(args, rig, laws, scenarios, command, out)
+
+
+def _run(args, rig, laws, scenarios, command, out) -> int:
+    from pamarm.io.output import json_safe
+    from pamarm.study import compare as C
+
     result = C.compare(rig, scenarios, laws, sweep=not args.no_sweep, progress=progress_printer("compare"))
     table = C.markdown_table(result)
     notes = result.findings()
     document = {
-        "command": ["pamarm", *sys.argv[1:]],
+        "command": command,
         "scenarios": [s.describe() for s in result.scenarios],
         "skipped": result.skipped,
         "reference": {k: v for k, v in result.reference.items()},
@@ -88,24 +104,24 @@ def run(args) -> int:
         "driver": C.driver_summary(rig),
     }
     document = json_safe(document)
-    if args.out:
+    if out is not None:
         h, rows = C.runs_table(result)
-        atomic_write_text(out / "runs.csv", C.csv_text(h, rows))
-        _parquet(out / "runs.parquet", h, rows)
+        out.file("runs.csv").write_text(C.csv_text(h, rows), encoding="utf-8")
+        _parquet(out.file("runs.parquet"), h, rows)
         h, rows = C.summary_table(result)
-        atomic_write_text(out / "summary.csv", C.csv_text(h, rows))
+        out.file("summary.csv").write_text(C.csv_text(h, rows), encoding="utf-8")
         md = ["# Brake laws compared", "",
               f"{len(result.scenarios)} scenarios; every metric divided by the brake-off run of the same scenario; "
               "each law at the setting of its sweep with the lowest J_v/off + J_e/off (the paper's reference last).",
               "", table, *[f"- {n}" for n in notes], ""]
-        atomic_write_text(out / "comparison.md", "\n".join(md))
-        atomic_write_text(out / "comparison.json", json.dumps(document, indent=2) + "\n")
+        out.file("comparison.md").write_text("\n".join(md), encoding="utf-8")
+        out.file("comparison.json").write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
         if not args.no_plot:
             from pamarm.plotting import save_figure
 
-            save_figure(C.pareto_figure(result), out / "pareto.png")
-            save_figure(C.response_panels(rig, result), out / "responses.png")
-            save_figure(C.driver_figure(rig), out / "driver.png")
+            save_figure(C.pareto_figure(result), out.file("pareto.png"))
+            save_figure(C.response_panels(rig, result), out.file("responses.png"))
+            save_figure(C.driver_figure(rig), out.file("driver.png"))
     if args.json:
         sys.stdout.write(json.dumps(document) + "\n")
     else:
@@ -115,14 +131,8 @@ def run(args) -> int:
 
 def _parquet(path, header, rows) -> None:
     """Write the runs as Parquet (pyarrow is a dependency)."""
-    import io
-
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from pamarm.io.output import atomic_write_bytes
-
     columns = {name: [row[i] for row in rows] for i, name in enumerate(header)}
-    buf = io.BytesIO()
-    pq.write_table(pa.table(columns), buf)
-    atomic_write_bytes(path, buf.getvalue())
+    pq.write_table(pa.table(columns), path)

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import sys
 
-from pamarm.commands.common import add_rig_options, rig_from_args
+from pamarm.commands.common import add_cost_option, add_input_limit_option, add_rig_options, input_limit, rig_from_args
+
+#: full runs the study holds in memory at once (the kept cases of Figs 8-11)
+RUNS_KEPT = 6
 
 
 def add_parser(sub) -> None:
@@ -23,6 +26,8 @@ def add_parser(sub) -> None:
                         "(default 0.75,0.25)")
     p.add_argument("--no-sensitivity", action="store_true", help="skip the sensitivity sweeps")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_input_limit_option(p)
+    add_cost_option(p)
     p.set_defaults(func=run)
 
 
@@ -45,16 +50,16 @@ def _rig(args):
 
 
 def run(args) -> int:
+    from pamarm import cost
     from pamarm.io.measured import load_measured_run
-    from pamarm.io.output import prepare_dir
-    from pamarm.study.reproduce import FILES, reproduce, selected_summary
+    from pamarm.study.reproduce import reproduce, selected_summary
     from pamarm.study.selection import SelectionError, parse_weights
 
-    # every user input is checked before any work starts
+    # every user input is checked before any work starts (the output folder at the start of reproduce())
     weights = parse_weights(args.weights)
     rig = _rig(args)
-    measured = load_measured_run(args.experiment) if args.experiment else None
-    prepare_dir(args.out, FILES)
+    cost.check_rig(rig, allow_large=args.allow_large, at_once=RUNS_KEPT, what="each run of the study")
+    measured = load_measured_run(args.experiment, limit=input_limit(args)) if args.experiment else None
 
     def progress(msg: str) -> None:
         if not args.quiet:

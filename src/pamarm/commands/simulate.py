@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 
-from pamarm.commands.common import add_rig_options, rig_from_args
+from pamarm.commands.common import add_cost_option, add_rig_options, rig_from_args
 
 
 def add_parser(sub) -> None:
@@ -15,26 +16,33 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="write timeseries.csv, metrics.json, config.toml, response.png")
     p.add_argument("--json", action="store_true", help="print one JSON object of metrics on stdout")
     p.add_argument("--no-plot", action="store_true", help="with --out, skip response.png")
+    add_cost_option(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from pamarm.io.output import RESULT_FILES, prepare_dir, summary, write_result
+    from pamarm import cost
+    from pamarm._files import check_free_space
+    from pamarm.io.output import result_folder, summary, write_result_files
     from pamarm.sim.engine import SimulationError, simulate
 
     rig = rig_from_args(args)
-    if args.out:
-        prepare_dir(args.out, RESULT_FILES)  # fail on an unwritable --out before spending time
-    try:
-        result = simulate(rig)
-        code = 0
-    except SimulationError as exc:
-        result = exc.result
-        sys.stderr.write(f"pamarm: simulation failed: {exc}\n")
-        code = 1
+    need = cost.check_rig(rig, allow_large=args.allow_large)
     command = ["pamarm", *sys.argv[1:]]
-    if args.out:
-        write_result(result, args.out, command=command, plot=not args.no_plot)
+    # the folder is opened (created, locked, checked) before the run: an unwritable, busy or too
+    # small --out fails before any time is spent, and the files replace the old ones together
+    with result_folder(args.out, command) if args.out else contextlib.nullcontext() as out:
+        if out is not None:
+            check_free_space(args.out, need.csv_bytes, out.label)
+        try:
+            result = simulate(rig)
+            code = 0
+        except SimulationError as exc:
+            result = exc.result
+            sys.stderr.write(f"pamarm: simulation failed: {exc}\n")
+            code = 1
+        if out is not None:
+            write_result_files(result, out, command=command, plot=not args.no_plot)
     s = summary(result, command)
     if args.json:
         sys.stdout.write(json.dumps(s) + "\n")

@@ -6,18 +6,24 @@ import json
 import math
 import sys
 
-from pamarm.commands.common import add_rig_options, rig_from_args
+from pamarm.commands.common import add_cost_option, add_rig_options, finite_number, integer, rig_from_args
+
+FILES = ("tune.json", "landscape.csv", "landscape.png")
 
 
 def _weights(text: str):
     import argparse
 
+    from pamarm._text import excerpt, parse_float
+
     try:
-        w = tuple(float(v) for v in text.split(","))
+        w = tuple(parse_float(v.strip()) for v in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers (J_v, J_e, settling), got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers (J_v, J_e, settling), "
+                                         f"got {excerpt(text)}") from None
     if len(w) != 3:
-        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers (J_v, J_e, settling), got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers (J_v, J_e, settling), "
+                                         f"got {excerpt(text)}")
     return w
 
 
@@ -39,20 +45,24 @@ def add_parser(sub) -> None:
     p.add_argument("--paper", action="store_true", help="tune on the rig's own case (the paper's) only")
     p.add_argument("--weights", type=_weights, default=(1.0, 1.0, 0.0), metavar="WV,WE,WS",
                    help="weights of J_v/off, J_e/off and t_s/off (default 1,1,0)")
-    p.add_argument("--points", type=int, default=17, metavar="N", help="grid points of the landscape (default 17)")
-    p.add_argument("--lower", type=float, metavar="X", help="lower bound, in the parameter's display unit (deg for angles)")
-    p.add_argument("--upper", type=float, metavar="X", help="upper bound, in the parameter's display unit")
+    p.add_argument("--points", type=integer(3, 10_000), default=17, metavar="N",
+                   help="grid points of the landscape (default 17)")
+    p.add_argument("--lower", type=finite_number, metavar="X",
+                   help="lower bound, in the parameter's display unit (deg for angles)")
+    p.add_argument("--upper", type=finite_number, metavar="X", help="upper bound, in the parameter's display unit")
     p.add_argument("--out", metavar="DIR", help="write tune.json, landscape.csv and landscape.png")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
     p.add_argument("--no-plot", action="store_true", help="with --out, skip landscape.png")
+    add_cost_option(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    import contextlib
+
+    from pamarm import cost
+    from pamarm._files import OutputFolder
     from pamarm.study import compare as C
-    from pamarm.study import tune as T
-    from pamarm.commands.compare import progress_printer
-    from pamarm.io.output import atomic_write_text, json_safe, prepare_dir
     from pamarm.params import ParameterError
 
     rig = rig_from_args(args)
@@ -73,22 +83,33 @@ def run(args) -> int:
             raise ParameterError(f"--{name} {v}: expected a finite number")
     lower = args.lower / scale if args.lower is not None else None
     upper = args.upper / scale if args.upper is not None else None
-    if args.out:
-        out = prepare_dir(args.out, ("tune.json", "landscape.csv", "landscape.png"))
+    cost.check_rig(rig, allow_large=args.allow_large, what="each run of the tuning")
+    command = ["pamarm", *sys.argv[1:]]
+    # the folder is locked and checked before the search, and its files are replaced together at the end
+    with OutputFolder(args.out, FILES, command=command) if args.out else contextlib.nullcontext() as out:
+        return _run(args, rig, scenarios, lower, upper, command, out)
+
+
+def _run(args, rig, scenarios, lower, upper, command, out) -> int:
+    from pamarm.commands.compare import progress_printer
+    from pamarm.io.output import json_safe
+    from pamarm.study import compare as C
+    from pamarm.study import tune as T
+
     result = T.tune(rig, scenarios, args.law, args.param, weights=args.weights, points=args.points, lower=lower,
                     upper=upper, progress=progress_printer("tune", estimate=True))
-    doc = json_safe(dict(result.to_dict(), command=["pamarm", *sys.argv[1:]]))
-    if args.out:
-        atomic_write_text(out / "tune.json", json.dumps(doc, indent=2) + "\n")
+    doc = json_safe(dict(result.to_dict(), command=command))
+    if out is not None:
+        out.file("tune.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
         header = [f"{result.parameter.key}_{result.parameter.unit.replace(' ', '').replace('/', '_per_')}",
                   "set_objective", *[s.name for s in result.scenarios]]
         rows = [[result.parameter.display(x), result.set_objective[i], *result.landscape[:, i]]
                 for i, x in enumerate(result.grid)]
-        atomic_write_text(out / "landscape.csv", C.csv_text(header, rows))
+        out.file("landscape.csv").write_text(C.csv_text(header, rows), encoding="utf-8")
         if not args.no_plot:
             from pamarm.plotting import save_figure
 
-            save_figure(T.landscape_figure(result), out / "landscape.png")
+            save_figure(T.landscape_figure(result), out.file("landscape.png"))
     if args.json:
         sys.stdout.write(json.dumps(doc) + "\n")
     else:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pamarm._files import OutputError, atomic_output  # noqa: F401 (OutputError: re-exported)
+from pamarm._files import OutputError, OutputFolder, atomic_output  # noqa: F401 (OutputError: re-exported)
 from pamarm.io.config import rig_hash, rig_to_toml
 from pamarm.params import PamarmError
 from pamarm.sim import signals as S
@@ -28,6 +28,8 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 #: The files :func:`write_result` writes.
 RESULT_FILES = ("timeseries.csv", "metrics.json", "config.toml", "response.png")
+#: Files later commands draw from a result folder (``pamarm plot``): removed when a new set replaces it.
+DERIVED_FILES = ("panels.png",)
 
 
 def prepare_dir(path: str | Path, files=()) -> Path:
@@ -61,12 +63,20 @@ def json_safe(value):
     return value
 
 
-def timeseries_csv(data: np.ndarray) -> str:
-    """CSV text of a result's signals with unit-suffixed headers (degrees and kPa at the boundary)."""
+def write_timeseries_csv(data: np.ndarray, fh, block: int = 65536) -> None:
+    """Write a result's signals as CSV to the text stream ``fh``, with unit-suffixed headers
+    (degrees and kPa at the boundary), in blocks of rows: a long run never holds its whole CSV in
+    memory."""
     scales = np.array([s[3] for s in S.SIGNALS])
-    header = ",".join(s[2] for s in S.SIGNALS)
+    fh.write(",".join(s[2] for s in S.SIGNALS) + "\n")
+    for i in range(0, len(data), block):
+        np.savetxt(fh, data[i:i + block] * scales, delimiter=",", fmt="%.10g")
+
+
+def timeseries_csv(data: np.ndarray) -> str:
+    """The text of :func:`write_timeseries_csv`."""
     buf = io.StringIO()
-    np.savetxt(buf, data * scales, delimiter=",", header=header, comments="", fmt="%.10g")
+    write_timeseries_csv(data, buf)
     return buf.getvalue()
 
 
@@ -82,14 +92,28 @@ def summary(result, command: list[str] | None = None) -> dict:
     return json_safe(out)
 
 
-def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, plot: bool = True) -> Path:
-    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and ``response.png`` into ``out_dir``."""
-    d = prepare_dir(out_dir, RESULT_FILES)
-    atomic_write_text(d / "timeseries.csv", timeseries_csv(result.data))
-    atomic_write_text(d / "metrics.json", json.dumps(summary(result, command), indent=2) + "\n")
-    atomic_write_text(d / "config.toml", rig_to_toml(result.rig))
+def result_folder(out_dir: str | Path, command: list[str] | None = None) -> OutputFolder:
+    """The staged output folder of :func:`write_result` (open it before the run, to refuse an
+    unwritable or busy ``--out`` before spending time)."""
+    return OutputFolder(out_dir, RESULT_FILES, command=command, stale=DERIVED_FILES)
+
+
+def write_result_files(result, folder: OutputFolder, *, command: list[str] | None = None, plot: bool = True) -> None:
+    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and ``response.png`` into an open
+    :class:`OutputFolder` (they replace the folder's files together when it closes)."""
+    with open(folder.file("timeseries.csv"), "w", encoding="utf-8", newline="\n") as fh:
+        write_timeseries_csv(result.data, fh)
+    folder.file("metrics.json").write_text(json.dumps(summary(result, command), indent=2) + "\n", encoding="utf-8")
+    folder.file("config.toml").write_text(rig_to_toml(result.rig), encoding="utf-8")
     if plot:
         from pamarm.plotting import response_figure, save_figure
 
-        save_figure(response_figure(result), d / "response.png")
-    return d
+        save_figure(response_figure(result), folder.file("response.png"))
+
+
+def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, plot: bool = True) -> Path:
+    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and ``response.png`` into
+    ``out_dir``, as a whole: the folder holds either its previous set or this one."""
+    with result_folder(out_dir, command) as folder:
+        write_result_files(result, folder, command=command, plot=plot)
+    return Path(out_dir)

@@ -1,7 +1,8 @@
 """``pamarm reproduce``: the paper's whole study in one call, written into one folder.
 
-Everything is computed first and written last, each file atomically, so a failure part-way leaves
-no half-written file and no mix of old and new figures from different runs.
+Everything is computed first and written last, into a staging folder that replaces the output
+folder's files as a whole (:class:`pamarm._files.OutputFolder`): a failure, a kill or a full disk
+part-way leaves the previous set of files, never a mix of old and new figures from different runs.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Callable
 import pamarm
 from pamarm.figures import fig8_angle_cases, fig9_sweep, fig10_comparison, fig11_energy, figure_png
 from pamarm.io.config import rig_hash, rig_to_toml
-from pamarm.io.output import atomic_write_bytes, atomic_write_text, prepare_dir
+from pamarm._files import OutputFolder
 from pamarm.params import Rig
 from pamarm.sim.engine import simulate
 from pamarm.study import claims as C
@@ -80,10 +81,23 @@ def sensitivity_summary(variants, choice_deg: float = PAPER_CHOICE_DEG) -> str:
 def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None, sensitivity: bool = True,
               variants=DEFAULT_VARIANTS, rig_source: str = "built-in rig tomori2013", command: list[str] | None = None,
               progress: Callable[[str], None] | None = None, angles_deg=PAPER_SWEEP_DEG) -> Reproduction:
-    """Run the study on ``rig`` and write :data:`FILES` into ``out_dir``."""
+    """Run the study on ``rig`` and write :data:`FILES` into ``out_dir`` (as a whole; the folder is
+    locked and checked before the study starts)."""
+    start = _time.perf_counter()
+    with OutputFolder(out_dir, FILES, command=command) as folder:
+        rep = _reproduce(rig, folder, weights=weights, measured=measured, sensitivity=sensitivity, variants=variants,
+                         rig_source=rig_source, command=command, progress=progress, angles_deg=angles_deg)
+    rep.seconds = _time.perf_counter() - start
+    if progress:
+        progress(f"done in {rep.seconds:.1f} s: {len(rep.files)} files in {rep.out_dir}")
+    return rep
+
+
+def _reproduce(rig: Rig, folder: OutputFolder, *, weights, measured, sensitivity, variants, rig_source, command,
+               progress, angles_deg) -> Reproduction:
     start = _time.perf_counter()
     say = progress or (lambda _msg: None)
-    out = prepare_dir(out_dir)
+    out = folder.path
     choice = float(PAPER_CHOICE_DEG)
     keep = (0.0, *map(float, PAPER_CASES_DEG))
     say(f"sweep: theta_alpha 0-{max(angles_deg)} deg (the first run compiles or loads the kernel)")
@@ -154,14 +168,13 @@ def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None,
 
     written = []
     for name, (png, _) in figures.items():
-        atomic_write_bytes(out / name, png)
+        folder.file(name).write_bytes(png)
         written.append(out / name)
     for name, text in (("sweep.csv", sweep_text), ("sensitivity.csv", sens_text), ("report.md", doc.markdown()),
                        ("report.html", doc.html()), ("config.toml", rig_to_toml(rig))):
-        atomic_write_text(out / name, text)
+        folder.file(name).write_text(text, encoding="utf-8")
         written.append(out / name)
     seconds = _time.perf_counter() - start
-    say(f"done in {seconds:.1f} s: {len(written)} files in {out}")
     return Reproduction(out, written, sweep, selection, claims, found, seconds)
 
 def selected_summary(rep: Reproduction) -> str:
