@@ -6,7 +6,10 @@ import json
 import sys
 from pathlib import Path
 
-from pamarm.commands.common import add_rig_options, rig_from_args
+from pamarm.commands.common import add_cost_option, add_rig_options, integer, rig_from_args
+
+MAX_CASES = 10_000_000
+MAX_SEED = 2**63 - 1
 
 
 def add_parser(sub) -> None:
@@ -22,23 +25,27 @@ def add_parser(sub) -> None:
                         "or controller.law=none,energy (repeatable: the grid is the product)")
     p.add_argument("--sample", action="append", default=[], metavar="KEY=LO:HI",
                    help="draw a rig key uniformly in [LO, HI] (SI) under --design (repeatable; needs --n)")
-    p.add_argument("--n", type=int, metavar="N", help="number of sampled cases (with --sample)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the random design (default 0)")
+    p.add_argument("--n", type=integer(1, MAX_CASES), metavar="N", help="number of sampled cases (with --sample)")
+    p.add_argument("--seed", type=integer(0, MAX_SEED), default=0, metavar="S",
+                   help="seed of the random design (default 0)")
     p.add_argument("--design", choices=("lhs", "sobol"), default="lhs",
                    help="random design: Latin hypercube or scrambled Sobol (scipy.stats.qmc; default lhs)")
     p.add_argument("--out", required=True, metavar="FILE.parquet", help="output table (Parquet)")
-    p.add_argument("--workers", type=int, metavar="N", help="local workers (default: all usable cores)")
+    p.add_argument("--workers", type=integer(1, 100_000), metavar="N",
+                   help="local workers (default and at most: all usable cores)")
     p.add_argument("--executor", choices=("processes", "threads"), default="processes",
                    help="local workers are processes (default) or threads around the GIL-free kernel")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed scheduler")
-    p.add_argument("--chunk-size", type=int, metavar="N", help="cases per task (default: about 100 tasks)")
+    p.add_argument("--chunk-size", type=integer(1, MAX_CASES), metavar="N",
+                   help="cases per task (default: about 100 tasks)")
     p.add_argument("--series", action="append", default=[], metavar="SIGNAL",
                    help="also keep this signal per case (SI, decimated by --series-every), e.g. theta (repeatable)")
-    p.add_argument("--series-every", type=int, default=10, metavar="K",
+    p.add_argument("--series-every", type=integer(1, 10**9), default=10, metavar="K",
                    help="keep every K-th control sample of --series signals (default 10)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing table or unfinished sweep at --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    add_cost_option(p)
     p.set_defaults(func=run)
 
 
@@ -68,7 +75,17 @@ class _Progress:
             self.bar.close()
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM: stop as for Ctrl-C (the pool stops, the finished chunks are kept)."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def run(args) -> int:
+    import signal
+
     from pamarm.study import sweep as W
 
     rig = rig_from_args(args)
@@ -77,16 +94,23 @@ def run(args) -> int:
     series = [s.strip() for item in args.series for s in item.split(",") if s.strip()]
     spec = W.build_spec(rig, grid, samples, n=args.n, seed=args.seed, design=args.design, chunk_size=args.chunk_size,
                         series=series, series_every=args.series_every)
+    if args.workers is not None and not args.scheduler and args.workers > W.default_workers():
+        sys.stderr.write(f"pamarm: --workers {args.workers} is more than the {W.default_workers()} usable cores; "
+                         f"using {W.default_workers()}\n")
     progress = _Progress(args.quiet)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         report = W.run_sweep(spec, args.out, workers=args.workers, executor=args.executor, scheduler=args.scheduler,
-                             overwrite=args.overwrite, progress=progress)
-    except KeyboardInterrupt:
+                             overwrite=args.overwrite, allow_large=args.allow_large, progress=progress)
+    except KeyboardInterrupt as exc:
         progress.close()
-        sys.stderr.write(f"pamarm: interrupted; the finished cases are kept in {W.parts_dir(Path(args.out))}: "
-                         f"run the same command again to resume\n")
-        return 130
+        parts = W.parts_dir(Path(args.out))
+        kept = f"the finished cases are kept in {parts}: run the same command again to resume" if parts.exists() \
+            else "nothing was kept"
+        sys.stderr.write(f"pamarm: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; {kept}\n")
+        return 143 if isinstance(exc, _Terminated) else 130
     finally:
+        signal.signal(signal.SIGTERM, previous)
         progress.close()
     if args.json:
         sys.stdout.write(json.dumps(report.as_dict()) + "\n")

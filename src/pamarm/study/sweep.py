@@ -23,6 +23,7 @@ import itertools
 import json
 import math
 import os
+import re
 import resource
 import shutil
 import threading
@@ -35,8 +36,10 @@ import numpy as np
 
 import pamarm
 from pamarm import metrics as M
-from pamarm._files import atomic_output
-from pamarm.params import ParameterError, field_metadata, PamarmError, Rig, coerce_override, rig_from_dict
+from pamarm._files import FolderLock, TEXT_FILE_LIMIT, atomic_output, read_user_bytes, remove_stale_temporaries
+from pamarm._text import excerpt, number_text, parse_float, parse_int, printable
+from pamarm.params import (MAX_STEPS_PER_SAMPLE, ParameterError, field_metadata, PamarmError, Rig, coerce_override,
+                           rig_from_dict)
 from pamarm.sim import signals as S
 
 MAX_CASES = 10_000_000
@@ -47,6 +50,9 @@ DESIGNS = ("lhs", "sobol")
 EXECUTORS = ("processes", "threads")
 SCHEMA_KEY = b"pamarm.sweep"
 CONNECT_TIMEOUT_S = 5  # waiting for a Dask scheduler
+MAX_SEED = 2**63 - 1
+#: the keys that set what a case costs (steps and memory), checked over the design before it runs
+COST_KEYS = ("sim.dt", "sim.duration", "controller.sample_period", "sim.integrator")
 
 
 class SweepError(PamarmError, RuntimeError):
@@ -71,11 +77,11 @@ def _kind(meta: dict) -> str:
 
 def _number(key: str, text: str, what: str) -> float:
     try:
-        v = float(text)
+        v = parse_float(text)
     except ValueError:
-        raise ParameterError(f"{key}: {what} {text!r} is not a number") from None
+        raise ParameterError(f"{key}: {what} {excerpt(text)} is not a number") from None
     if not math.isfinite(v):
-        raise ParameterError(f"{key}: {what} {text!r} is not finite")
+        raise ParameterError(f"{key}: {what} {excerpt(text)} is not finite")
     return v
 
 
@@ -98,64 +104,85 @@ class SampleRange:
 
 def parse_param(text: str) -> GridAxis:
     """``KEY=START:STOP:STEP`` (STOP included when the steps reach it) or ``KEY=v1,v2,...``."""
+    shown = printable(text, 120)
     if "=" not in text:
-        raise ParameterError(f"--param {text}: expected KEY=START:STOP:STEP or KEY=v1,v2,...")
+        raise ParameterError(f"--param {shown}: expected KEY=START:STOP:STEP or KEY=v1,v2,...")
     key, spec = (s.strip() for s in text.split("=", 1))
     meta = _field_meta(key)
     if not spec:
-        raise ParameterError(f"--param {text}: no values")
+        raise ParameterError(f"--param {shown}: no values")
     if ":" in spec and _kind(meta) != "str":
         parts = spec.split(":")
         if len(parts) != 3:
-            raise ParameterError(f"--param {text}: a range is START:STOP:STEP")
-        start, stop, step = (_number(key, p, w) for p, w in zip(parts, ("START", "STOP", "STEP")))
-        if step == 0 or (stop - start) * step < 0:
-            raise ParameterError(f"--param {text}: STEP {step:g} does not lead from {start:g} to {stop:g}")
-        count = int(math.floor((stop - start) / step * (1 + 1e-12) + 1e-9)) + 1
-        if count > MAX_CASES:
-            raise ParameterError(f"--param {text}: {count} values, more than {MAX_CASES}")
-        raw = [repr(start + i * step) for i in range(count)]
+            raise ParameterError(f"--param {shown}: a range is START:STOP:STEP")
+        if _kind(meta) == "int" and all(_is_int(p) for p in parts):  # exact, also beyond 2**53
+            start, stop, step = (parse_int(p) for p in parts)
+            if step == 0 or (stop - start) * step < 0:
+                raise ParameterError(f"--param {shown}: STEP {step} does not lead from {start} to {stop}")
+            count = (stop - start) // step + 1
+            if count > MAX_CASES:
+                raise ParameterError(f"--param {shown}: {count:.3g} values, more than {MAX_CASES:,}")
+            raw = [str(start + i * step) for i in range(count)]
+        else:
+            start, stop, step = (_number(key, p, w) for p, w in zip(parts, ("START", "STOP", "STEP")))
+            if step == 0 or (stop - start) * step < 0:
+                raise ParameterError(f"--param {shown}: STEP {step:g} does not lead from {start:g} to {stop:g}")
+            steps = (stop - start) / step * (1 + 1e-12) + 1e-9
+            if not steps < MAX_CASES:  # also an infinite count (STEP 5e-324)
+                raise ParameterError(f"--param {shown}: {steps + 1:.3g} values, more than {MAX_CASES:,}")
+            raw = [repr(start + i * step) for i in range(math.floor(steps) + 1)]
     else:
         raw = [v.strip() for v in spec.split(",") if v.strip()]
         if not raw:
-            raise ParameterError(f"--param {text}: no values")
+            raise ParameterError(f"--param {shown}: no values")
     values = []
     for r in raw:
         if _kind(meta) == "str":
             if r not in meta["choices"]:
-                raise ParameterError(f"--param {key}={r} is not one of {', '.join(meta['choices'])}")
+                raise ParameterError(f"--param {key}={printable(r, 60)} is not one of {', '.join(meta['choices'])}")
             values.append(r)
         else:
             v = coerce_override(key, r)
             if _kind(meta) == "int":
                 if not float(v).is_integer():
-                    raise ParameterError(f"--param {key}={r}: expected an integer")
+                    raise ParameterError(f"--param {key}={printable(r, 60)}: expected an integer")
                 v = int(v)
             values.append(v)
     return GridAxis(key, tuple(values))
 
 
+def _is_int(text: str) -> bool:
+    try:
+        parse_int(text)
+    except ValueError:
+        return False
+    return True
+
+
 def parse_sample(text: str) -> SampleRange:
     """``KEY=LO:HI`` for a numeric key."""
+    shown = printable(text, 120)
     if "=" not in text:
-        raise ParameterError(f"--sample {text}: expected KEY=LO:HI")
+        raise ParameterError(f"--sample {shown}: expected KEY=LO:HI")
     key, spec = (s.strip() for s in text.split("=", 1))
     meta = _field_meta(key)
     if _kind(meta) == "str":
         raise ParameterError(f"--sample {key}: a choice ({', '.join(meta['choices'])}) cannot be sampled; use --param")
     parts = spec.split(":")
     if len(parts) != 2:
-        raise ParameterError(f"--sample {text}: expected KEY=LO:HI")
+        raise ParameterError(f"--sample {shown}: expected KEY=LO:HI")
     lo, hi = (_number(key, p, w) for p, w in zip(parts, ("LO", "HI")))
     if not lo < hi:
-        raise ParameterError(f"--sample {text}: LO {lo:g} must be below HI {hi:g}")
+        raise ParameterError(f"--sample {shown}: LO {lo:g} must be below HI {hi:g}")
     return SampleRange(key, lo, hi)
 
 
 def sample_points(ranges: Sequence[SampleRange], n: int, seed: int, design: str) -> list[tuple]:
     """``n`` points of a Latin hypercube or a scrambled Sobol sequence (scipy.stats.qmc), scaled."""
     if design not in DESIGNS:
-        raise ParameterError(f"--design {design!r} is not one of {', '.join(DESIGNS)}")
+        raise ParameterError(f"--design {excerpt(design)} is not one of {', '.join(DESIGNS)}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ParameterError(f"--seed {excerpt(seed)}: expected an integer in [0, {MAX_SEED}]")
     from scipy.stats import qmc
 
     d = len(ranges)
@@ -256,10 +283,10 @@ def build_spec(rig: Rig, grid: Sequence[GridAxis] = (), samples: Sequence[Sample
     if not keys:
         raise ParameterError("nothing to sweep: give --param KEY=... and/or --sample KEY=LO:HI with --n")
     if size > MAX_CASES:
-        raise ParameterError(f"the design has {size} cases, more than {MAX_CASES}")
+        raise ParameterError(f"the design has {number_text(size)} cases, more than {MAX_CASES:,}")
     for name in series:
         if name not in S.NAMES:
-            raise ParameterError(f"--series {name}: unknown signal; known: {', '.join(S.NAMES)}")
+            raise ParameterError(f"--series {printable(name, 60)}: unknown signal; known: {', '.join(S.NAMES)}")
     if series_every < 1:
         raise ParameterError(f"--series-every {series_every}: expected at least 1")
     grid_points = list(itertools.product(*(a.values for a in grid)))
@@ -423,33 +450,27 @@ def _chunk_path(parts: Path, i: int) -> Path:
     return parts / f"chunk-{i:06d}.parquet"
 
 
-def _prepare(spec: SweepSpec, out: Path, overwrite: bool) -> tuple[Path, set[int]]:
-    """Create or reopen the parts folder; returns it and the chunks already done."""
+def _prepare(spec: SweepSpec, out: Path, parts: Path, overwrite: bool) -> set[int]:
+    """Reopen (or start) the locked parts folder; returns the chunks already done."""
     from pamarm.io.output import atomic_write_text
 
     fp = spec.fingerprint()
-    parts = parts_dir(out)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SweepError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
-    if out.is_dir():
-        raise SweepError(f"--out {out}: is a directory, expected a .parquet file name")
     manifest = parts / "manifest.json"
-    if parts.is_dir() and not overwrite:
+    if overwrite:
+        for p in [*parts.glob("chunk-*.parquet"), manifest]:
+            p.unlink(missing_ok=True)
+    elif manifest.exists():
         try:
-            old = json.loads(manifest.read_text()).get("fingerprint")
-        except (OSError, ValueError):
+            old = json.loads(read_user_bytes(manifest, str(manifest), "manifest", ValueError,
+                                             limit=TEXT_FILE_LIMIT)).get("fingerprint")
+        except (OSError, ValueError, AttributeError):
             old = None
         if old is not None and old != fp:
             raise SweepError(f"--out {out}: {parts} holds an unfinished sweep with other arguments; run that "
                              f"sweep again to finish it, or pass --overwrite to discard it")
         if old is None:  # unreadable: the part files carry the fingerprint too, rewrite the manifest
             manifest.unlink(missing_ok=True)
-    if overwrite and parts.is_dir():
-        shutil.rmtree(parts)
     try:
-        parts.mkdir(exist_ok=True)
         if not manifest.exists():
             atomic_write_text(manifest, json.dumps(dict(spec.describe(), fingerprint=fp), indent=2) + "\n")
     except OSError as exc:
@@ -462,7 +483,7 @@ def _prepare(spec: SweepSpec, out: Path, overwrite: bool) -> tuple[Path, set[int
             continue
         if i < spec.n_chunks and read_fingerprint(p) == fp:
             done.add(i)
-    return parts, done
+    return done
 
 
 def _assemble(spec: SweepSpec, out: Path, parts: Path) -> dict:
@@ -502,11 +523,56 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def _worker_init() -> None:
-    """Ctrl-C is for the sweep process, which stops the pool and keeps the finished chunks."""
+def local_workers(requested: int | None) -> int:
+    """The local worker count: ``requested`` (default: all usable cores), at most the usable cores
+    (the cases are CPU-bound: more workers than cores only add memory and switching)."""
+    cores = default_workers()
+    if requested is None:
+        return cores
+    if isinstance(requested, bool) or not isinstance(requested, int) or requested < 1:
+        raise ParameterError(f"--workers {excerpt(requested)}: expected at least 1")
+    return min(requested, cores)
+
+
+#: How often a worker checks that the sweep process is still there (where the system cannot
+#: kill it on the parent's death itself).
+PARENT_POLL_S = 0.5
+
+
+def _worker_init(parent: int | None = None) -> None:
+    """A worker exits when the sweep process dies, however it dies (``kill -9`` too): Linux kills
+    it at once (``PR_SET_PDEATHSIG``); elsewhere, and as a second line, a thread polls the parent.
+    Ctrl-C is for the sweep process, which stops the pool and keeps the finished chunks."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the sweep command's handler, inherited by the fork
+    if parent is None:
+        return
+    _die_with_parent(parent)
+
+
+def _die_with_parent(parent: int) -> None:
+    import signal
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # the parent died before the signal was set
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="pamarm-parent-watch", daemon=True).start()
 
 
 def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[dict]:
@@ -522,7 +588,8 @@ def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[d
         import multiprocessing as mp
 
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                      initargs=(os.getpid(),))
     from concurrent.futures.process import BrokenProcessPool
 
     try:
@@ -536,15 +603,32 @@ def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[d
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _dask_results(tasks: list[dict], scheduler: str, fingerprint: str) -> Iterable[dict]:
+_SCHEDULER = re.compile(r"(?:(tcp|tls|inproc|ucx|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)(?::([0-9]{1,5}))?")
+
+
+def check_scheduler(address: str) -> str:
+    """A Dask scheduler address, ``[PROTOCOL://]HOST:PORT`` (checked before anything is written)."""
+    m = _SCHEDULER.fullmatch(address)
+    if not m or (m.group(1) in (None, "tcp", "tls", "ws", "wss") and not m.group(3)) or int(m.group(3) or 0) > 65535:
+        raise ParameterError(f"--scheduler {excerpt(address)}: expected a Dask scheduler address "
+                             f"[PROTOCOL://]HOST:PORT, e.g. tcp://10.0.0.5:8786")
+    return address
+
+
+def _dask_client(scheduler: str):
     try:
-        from dask.distributed import Client, as_completed
+        from dask.distributed import Client
     except ImportError:
         raise SweepError("--scheduler needs dask.distributed: pip install 'pamarm[distributed]'") from None
     try:
-        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError) as exc:
-        raise SweepError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        return Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SweepError(f"--scheduler {excerpt(scheduler)}: cannot connect ({printable(str(exc), 200)})") from None
+
+
+def _dask_results(client, tasks: list[dict], scheduler: str, fingerprint: str) -> Iterable[dict]:
+    from dask.distributed import as_completed
+
     try:
         futures = [client.submit(run_chunk, t, key=f"pamarm-sweep-{fingerprint[:12]}-{t['chunk']}", pure=False)
                    for t in tasks]
@@ -553,34 +637,111 @@ def _dask_results(tasks: list[dict], scheduler: str, fingerprint: str) -> Iterab
                 res = f.result()
             except Exception as exc:  # a lost worker (KilledWorker) or a broken environment on a worker
                 raise SweepError(f"--scheduler {scheduler}: a chunk failed on the cluster ({type(exc).__name__}: "
-                                 f"{exc}); the finished chunks are kept: run the same command again to resume") from None
+                                 f"{printable(str(exc), 200)}); the finished chunks are kept: run the same command "
+                                 f"again to resume") from None
             yield res
     finally:
         client.close()
 
 
+def check_sweep_cost(spec: SweepSpec, at_once: int = 1, *, allow_large: bool = False):
+    """Refuse (:class:`pamarm.cost.CostError`) a sweep whose costliest case needs more steps or,
+    with ``at_once`` cases in memory together, more memory than the limits of
+    :mod:`pamarm.cost`, before any case runs. Cases whose step is invalid anyway (they are
+    recorded as invalid) are not counted."""
+    from pamarm import cost as C
+
+    rig = spec.rig
+    base = {"sim.dt": rig.sim.dt, "sim.duration": rig.sim.duration,
+            "controller.sample_period": rig.controller.sample_period, "sim.integrator": rig.sim.integrator}
+    idx = {k: spec.keys.index(k) for k in COST_KEYS if k in spec.keys}
+    n = spec.n_cases if idx else 1
+    col = {k: (np.array([c[idx[k]] for c in spec.cases]) if k in idx else np.full(n, base[k])) for k in COST_KEYS}
+    dt, period, duration = (col[k].astype(float) for k in ("sim.dt", "controller.sample_period", "sim.duration"))
+    with np.errstate(all="ignore"):
+        per_sample = np.round(period / dt)
+        ok = np.isfinite(per_sample) & (dt > 0) & (period > 0) & (per_sample <= MAX_STEPS_PER_SAMPLE)
+        samples = np.round(duration / period)
+        reference = col["sim.integrator"] == "reference"
+        steps = np.where(reference, C.REFERENCE_STEPS_PER_SAMPLE, per_sample) * samples
+    if not ok.any():
+        return None
+    steps = np.where(ok, steps, -1.0)
+    worst = int(np.argmax(steps))
+    noisy = bool(rig.sensors.angle_noise or rig.sensors.force_noise or rig.sensors.pressure_noise)
+    label = lambda i: ", ".join(f"{k} = {number_text(spec.cases[i][j])}" for k, j in idx.items()) or "the base rig"  # noqa: E731
+    c = C.cost_of(dt[worst], period[worst], duration[worst], str(col["sim.integrator"][worst]), noisy)
+    what = f"case {worst} of the sweep" if idx else "each case of the sweep"
+    C.check_cost(c, allow_large=allow_large, what=what, detail=label(worst) if idx else C.describe(rig))
+    big = int(np.argmax(np.where(ok, samples, -1.0)))
+    c = C.cost_of(dt[big], period[big], duration[big], str(col["sim.integrator"][big]), noisy)
+    kept = int(c.samples // spec.series_every + 1) * len(spec.series) * 32 * spec.chunk_size  # Python floats
+    c = dataclasses.replace(c, memory_bytes=c.memory_bytes + kept)
+    what = f"case {big} of the sweep" if idx else "each case of the sweep"
+    return C.check_cost(c, allow_large=allow_large, at_once=at_once, what=what,
+                        detail=label(big) if idx else C.describe(rig))
+
+
+def _clean_temporaries(out: Path, parts: Path) -> None:
+    """With the lock held: the temporaries of killed runs, beside the table and among the parts."""
+    remove_stale_temporaries(out.parent, [out.name], any_owner=True)
+    for p in parts.glob(".*.tmp"):
+        p.unlink(missing_ok=True)
+
+
 def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None, executor: str = "processes",
-              scheduler: str | None = None, overwrite: bool = False,
+              scheduler: str | None = None, overwrite: bool = False, allow_large: bool = False,
               progress: Callable[[int, int, int], Any] | None = None) -> SweepReport:
     """Run (or finish) the sweep ``spec`` into the Parquet file ``out``.
 
-    ``workers``: local worker count (default: all usable cores); ``executor``: ``"processes"`` or
-    ``"threads"`` (the kernel runs without the GIL); ``scheduler``: a Dask scheduler address such
-    as ``tcp://host:8786`` (then workers/executor are the cluster's). ``progress(done, total,
-    resumed)`` is called as chunks finish.
+    ``workers``: local worker count (default: all usable cores, and never more); ``executor``:
+    ``"processes"`` or ``"threads"`` (the kernel runs without the GIL); ``scheduler``: a Dask
+    scheduler address such as ``tcp://host:8786`` (then workers/executor are the cluster's).
+    ``progress(done, total, resumed)`` is called as chunks finish. The sweep holds a lock on
+    ``OUT.parts`` while it runs: a second sweep into the same ``out`` is refused at once, naming
+    the process that holds it. Worker processes exit when this process dies.
     """
     if executor not in EXECUTORS:
-        raise ParameterError(f"--executor {executor!r} is not one of {', '.join(EXECUTORS)}")
-    workers = default_workers() if workers is None else workers
-    if workers < 1:
-        raise ParameterError(f"--workers {workers}: expected at least 1")
+        raise ParameterError(f"--executor {excerpt(executor)} is not one of {', '.join(EXECUTORS)}")
+    workers = local_workers(workers)
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    check_sweep_cost(spec, 1 if scheduler else workers, allow_large=allow_large)
     out = Path(out)
+    if out.exists() and not out.is_file():
+        raise SweepError(f"--out {out}: is {'a directory' if out.is_dir() else 'not a regular file'}, expected a "
+                         f".parquet file name")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SweepError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+    parts = parts_dir(out)
+    created = not parts.exists()
+    lock = FolderLock(parts, f"--out {out}", create=True)
+    try:
+        lock.acquire()
+    except OSError as exc:
+        if isinstance(exc, PamarmError):
+            raise
+        raise SweepError(f"--out {out}: cannot create {parts.name} ({exc.strerror or exc})") from None
+    try:
+        return _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progress)
+    except BaseException:
+        if created and not any(parts.glob("chunk-*.parquet")):  # nothing of this run to resume
+            shutil.rmtree(parts, ignore_errors=True)
+        raise
+    finally:
+        lock.release()
+
+
+def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progress) -> SweepReport:
     fp = spec.fingerprint()
     start = time.perf_counter()
     cpu0 = _cpu_seconds()
+    _clean_temporaries(out, parts)
     if out.is_file() and not overwrite:
         if read_fingerprint(out) == fp:  # finished before: nothing to do
-            shutil.rmtree(parts_dir(out), ignore_errors=True)
+            shutil.rmtree(parts, ignore_errors=True)
             counts = _status_counts(out)
             if progress:
                 progress(spec.n_cases, spec.n_cases, spec.n_cases)
@@ -588,13 +749,14 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None, e
                                spec.n_cases, 0, 0.0, 0.0, _peak_rss_bytes() / 2**20, workers,
                                "dask" if scheduler else executor, spec.n_chunks, counts)
         raise SweepError(f"--out {out}: exists and holds another table; pass --overwrite to replace it")
-    parts, done = _prepare(spec, out, overwrite)
+    client = _dask_client(scheduler) if scheduler else None  # before the parts: an unreachable cluster leaves nothing
+    done = _prepare(spec, out, parts, overwrite)
     resumed = sum(len(spec.chunk(i)) for i in done)
     rig_dict = spec.rig.to_dict()
     tasks = [{"chunk": i, "rig": rig_dict, "keys": list(spec.keys), "cases": spec.chunk(i),
               "series": list(spec.series), "series_every": spec.series_every}
              for i in range(spec.n_chunks) if i not in done]
-    results = _dask_results(tasks, scheduler, fp) if scheduler else _local_results(tasks, workers, executor)
+    results = _dask_results(client, tasks, scheduler, fp) if client else _local_results(tasks, workers, executor)
     finished = resumed
     worker_peaks: dict[str, int] = {}
     if progress:
