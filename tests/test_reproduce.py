@@ -1,4 +1,5 @@
 import csv
+import html as htmllib
 import math
 import re
 import subprocess
@@ -191,8 +192,8 @@ def test_html_is_self_contained_and_says_what_the_markdown_says(study):
     for header, body in md_tables(md):
         for cells in body[:3]:
             for cell in cells:
-                plain = cell.replace("`", "").replace("**", "").replace("\\|", "|")
-                plain = plain.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+                plain = re.sub(r"\\(.)", r"\1", cell.replace("`", "").replace("**", ""))  # Markdown escapes
+                plain = htmllib.unescape(plain).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
                 assert plain in html.replace("<code>", "").replace("</code>", "").replace("<strong>", "").replace(
                     "</strong>", ""), cell
     for name in ("fig8.png", "fig9.png", "fig10.png", "fig11.png"):

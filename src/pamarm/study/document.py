@@ -2,6 +2,12 @@
 
 The report is built once as blocks, so ``report.md`` and ``report.html`` say exactly the same
 thing and their tables hold the same cells. Inline markup: `code` and **bold** only.
+
+Text that comes from a user's file or command line (a measured run's metadata, a path, the
+command) is wrapped in :class:`Literal`: it is shown as it is, never read as markup, in both
+renderings: HTML-escaped in the HTML, with Markdown's and HTML's special characters escaped in the
+Markdown (a ``<script>`` in a CSV comment stays text), and without control characters (an ANSI
+escape would recolour a terminal that shows the file).
 """
 
 from __future__ import annotations
@@ -13,6 +19,39 @@ from dataclasses import dataclass, field
 
 _CODE = re.compile(r"`([^`]+)`")
 _BOLD = re.compile(r"\*\*([^*]+)\*\*")
+_ANSI = re.compile(r"\x1b(?:\[[0-?]*[ -/]*[@-~]|\][^\x07\x1b]*(?:\x07|\x1b\\)?|[@-Z\\-_])")
+#: escaped in a Markdown literal (it never starts a line, so #, -, + and 1. cannot start a block)
+_MD_SPECIAL = re.compile(r"([\\`*_\[\]|~])")
+#: at most this many characters of one piece of user text in a report
+LITERAL_CHARS = 2000
+
+
+class Literal(str):
+    """User text inside a block: shown as it is, never as markup (see the module docstring)."""
+
+
+def _clean(text: str) -> str:
+    text = _ANSI.sub("", text)
+    text = "".join(c if c.isprintable() else "\ufffd" for c in text)
+    return text if len(text) <= LITERAL_CHARS else text[:LITERAL_CHARS] + " …"
+
+
+def _md_literal(text: str) -> str:
+    t = _clean(text).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return _MD_SPECIAL.sub(r"\\\1", t)
+
+
+def _html_literal(text: str) -> str:
+    return html.escape(_clean(text), quote=False)
+
+
+def _pieces(text) -> list:
+    return list(text) if isinstance(text, (list, tuple)) else [text]
+
+
+def _md(text) -> str:
+    """A block's text (a string or a list of strings and :class:`Literal` pieces) as Markdown."""
+    return "".join(_md_literal(t) if isinstance(t, Literal) else str(t) for t in _pieces(text))
 
 
 @dataclass
@@ -41,15 +80,15 @@ class Document:
         for b in self.blocks:
             kind = b[0]
             if kind == "h":
-                out += [f"{'#' * b[1]} {b[2]}", ""]
+                out += [f"{'#' * b[1]} {_md(b[2])}", ""]
             elif kind == "p":
-                out += [b[1], ""]
+                out += [_md(b[1]), ""]
             elif kind == "ul":
-                out += [f"- {item}" for item in b[1]] + [""]
+                out += [f"- {_md(item)}" for item in b[1]] + [""]
             elif kind == "table":
                 _, header, rows, caption = b
                 if caption:
-                    out += [caption, ""]
+                    out += [_md(caption), ""]
                 out.append("| " + " | ".join(_md_cell(h) for h in header) + " |")
                 out.append("|" + "|".join("---" for _ in header) + "|")
                 out += ["| " + " | ".join(_md_cell(c) for c in r) + " |" for r in rows]
@@ -85,18 +124,25 @@ class Document:
                 + "\n".join(body) + "\n</body></html>\n")
 
 
-def _md_cell(text: str) -> str:
-    return str(text).replace("|", "\\|").replace("\n", " ")
+def _md_cell(text) -> str:
+    return "".join(_md_literal(t) if isinstance(t, Literal) else str(t).replace("|", "\\|")
+                   for t in _pieces(text)).replace("\n", " ")
 
 
 def _alt(caption: str) -> str:
     return caption.split(":")[0].replace("*", "").replace("`", "")
 
 
-def _inline(text: str) -> str:
-    t = html.escape(str(text), quote=False)
-    t = _CODE.sub(r"<code>\1</code>", t)
-    return _BOLD.sub(r"<strong>\1</strong>", t)
+def _inline(text) -> str:
+    out = []
+    for piece in _pieces(text):
+        if isinstance(piece, Literal):
+            out.append(_html_literal(piece))
+            continue
+        t = html.escape(str(piece), quote=False)
+        t = _CODE.sub(r"<code>\1</code>", t)
+        out.append(_BOLD.sub(r"<strong>\1</strong>", t))
+    return "".join(out)
 
 
 _CSS = (

@@ -9,7 +9,7 @@ import platform
 from dataclasses import dataclass
 
 from pamarm.sim.signals import SIGNALS
-from pamarm.study.document import Document
+from pamarm.study.document import Document, Literal
 from pamarm.study.sensitivity import QUANTITIES, SELECTIONS, elasticity, quantity_label
 from pamarm.study.section import PAPER_CASES_DEG
 
@@ -170,8 +170,9 @@ def build_report(inp: ReportInputs) -> Document:
         m = inp.measured
         meta = "; ".join(f"{k}: {v}" for k, v in m.metadata.items()) or "none"
         csv_names = {s[0]: s[2] for s in SIGNALS}
-        doc.para(f"Source `{m.source}`: {len(m)} samples from {m.time[0]:g} to {m.time[-1]:g} s, columns "
-                 f"{', '.join('`' + csv_names[k] + '`' for k in m.columns)}. Metadata: {meta}.")
+        # the path and the metadata are the user's text: never markup (a <script> stays text)
+        doc.para(["Source ", Literal(m.source), f": {len(m)} samples from {m.time[0]:g} to {m.time[-1]:g} s, columns "
+                  f"{', '.join('`' + csv_names[k] + '`' for k in m.columns)}. Metadata: ", Literal(meta), "."])
         mm = inp.measured_metrics
         sim = inp.model_window_metrics or {}
         window = f", over 0-{inp.window_end_s:.2f} s" if inp.window_end_s is not None else ""
@@ -234,9 +235,9 @@ def build_report(inp: ReportInputs) -> Document:
     doc.heading("Provenance")
     doc.table(["item", "value"], [
         ["package", f"pamarm {inp.version}"],
-        ["rig file", f"`{inp.rig_source}`"],
+        ["rig file", Literal(inp.rig_source)],
         ["rig SHA-256 (canonical TOML, `config.toml` here)", f"`{inp.rig_sha256}`"],
-        ["command line", "`" + " ".join(inp.command) + "`"],
+        ["command line", Literal(" ".join(inp.command))],
         ["generated (UTC)", inp.generated_utc],
         ["Python, platform", f"{platform.python_version()}, {platform.system()} {platform.machine()}"],
         ["run time", f"{inp.seconds:.1f} s"],
