@@ -147,10 +147,16 @@ CORPUS = [
 assert len(CORPUS) >= 40
 
 
+#: the longest one-line message allowed (the longest today lists the known CSV columns: about 570)
+MAX_LINE = 1000
+
+
 def _one_line(err):
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, f"expected one line on stderr, got {len(lines)}:\n{err}"
+    assert len(lines) == 1, f"expected one line on stderr, got {len(lines)}:\n{err[:2000]}"
     assert "Traceback" not in err
+    assert len(lines[0]) <= MAX_LINE, f"a line of {len(lines[0])} characters: {lines[0][:300]}..."
+    assert "\x1b" not in lines[0], "a terminal escape reached stderr"
     return lines[0]
 
 
@@ -266,3 +272,212 @@ def test_a_run_that_fails_at_once_still_reports_in_one_piece(tmp_path, capsys, m
     assert _one_line(captured.err).startswith("pamarm: simulation failed")
     # nothing is lost: what was computed is written
     assert (tmp_path / "out" / "timeseries.csv").is_file() and (tmp_path / "out" / "metrics.json").is_file()
+
+
+# --- hostile input: what a tester trying to break pamarm gives it ------------------------------
+# Each case builds its arguments in a fresh folder and must end in the given status with one line
+# of bounded length containing the given parts, within a time limit, writing nothing.
+
+class _Hang(BaseException):
+    """Raised by the alarm when a case runs longer than its time limit."""
+
+
+TIME_LIMIT_S = 60
+
+
+def _rig_with(tmp, text_or_bytes, name="rig.toml"):
+    f = tmp / name
+    f.write_bytes(text_or_bytes if isinstance(text_or_bytes, bytes) else text_or_bytes.encode())
+    return f
+
+
+def _fifo(tmp, name):
+    f = tmp / name
+    os.mkfifo(f)  # no writer: reading it would block forever
+    return f
+
+
+def _sparse(tmp, name, size):
+    f = tmp / name
+    with open(f, "wb") as fh:
+        fh.truncate(size)
+    return f
+
+
+SIM = ["simulate", "--duration", "0.2"]
+SWEEP = ["sweep", "--duration", "0.2", "--quiet"]
+SCENARIO = "[[scenario]]\nname = \"{}\"\nload_n = 9.6\ntarget_deg = 60\nstiffness_nm_per_deg = 0.1\n"
+NOT_PNG = "a text file the user keeps\n"
+
+# (id, argv builder (tmp, out) -> argv, status, parts of the line)
+HOSTILE = [
+    # files that are not regular files, or too large
+    ("rig is a FIFO", lambda t, o: [*SIM, "--rig", str(_fifo(t, "rig.toml")), "--out", str(o)], 2,
+     ["--rig", "FIFO (named pipe)", "not a regular file"]),
+    ("rig is /dev/zero", lambda t, o: [*SIM, "--rig", "/dev/zero", "--out", str(o)], 2,
+     ["--rig /dev/zero", "character device"]),
+    ("rig of 5 GiB", lambda t, o: [*SIM, "--rig", str(_sparse(t, "rig.toml", 5 * 2**30)), "--out", str(o)], 2,
+     ["--rig", "is 5 GiB, more than the limit of 4 MiB"]),
+    ("CSV is a FIFO", lambda t, o: ["plot", str(_fifo(t, "run.csv")), "--out", str(o / "p.png")], 2,
+     ["run.csv", "FIFO (named pipe)"]),
+    ("CSV is /dev/zero", lambda t, o: ["plot", "/dev/zero", "--out", str(o / "p.png")], 2,
+     ["/dev/zero", "character device"]),
+    ("CSV of 300 MiB", lambda t, o: ["plot", str(_sparse(t, "run.csv", 300 * 2**20)), "--out", str(o / "p.png")], 2,
+     ["run.csv", "300 MiB, more than the limit of 256 MiB", "--max-input-mb"]),
+    ("CSV above a lowered limit", lambda t, o: ["plot", str(_sparse(t, "run.csv", 2 * 2**20)), "--max-input-mb", "1",
+                                               "--out", str(o / "p.png")], 2, ["more than the limit of 1 MiB"]),
+    ("experiment is a FIFO", lambda t, o: ["reproduce", "--experiment", str(_fifo(t, "m.csv")), "--out", str(o)], 2,
+     ["m.csv", "FIFO"]),
+    ("scenarios is a FIFO", lambda t, o: ["compare", "--scenarios", str(_fifo(t, "s.toml")), "--out", str(o)], 2,
+     ["--scenarios", "FIFO"]),
+    ("scenario name with a terminal escape", lambda t, o: [
+        "compare", "--scenarios", str(_rig_with(t, SCENARIO.format("\\u001b[31mred"), "s.toml")), "--out", str(o)], 2,
+     ["scenario 1", "name", "\\x1b[31mred", "letters, digits"]),
+    ("scenario name with markup", lambda t, o: [
+        "compare", "--scenarios", str(_rig_with(t, SCENARIO.format("<script>x</script>"), "s.toml")), "--out", str(o)], 2,
+     ["scenario 1", "<script>", "letters, digits"]),
+    # values quoted in messages are bounded
+    ("1 MB string for a choice", lambda t, o: [
+        *SIM, "--rig", str(_rig_with(t, _edit("muscle", "rubber_law", '"' + "x" * 1_000_000 + '"'))), "--out", str(o)], 2,
+     ["muscle.rubber_law", "(1000000 characters)", "linear"]),
+    ("1 MB string for a number", lambda t, o: [
+        *SIM, "--rig", str(_rig_with(t, _edit("arm", "link_mass", '"' + "9" * 1_000_000 + '"'))), "--out", str(o)], 2,
+     ["arm.link_mass", "(1000000 characters)", "got str"]),
+    ("1 MB key", lambda t, o: [*SIM, "--rig", str(_rig_with(t, _add("muscle", "k" * 1_000_000 + " = 1"))),
+                               "--out", str(o)], 2, ["unknown key muscle.", "(1000000 characters)", "known keys"]),
+    ("1 MB --set value", lambda t, o: [*SIM, "--set", "sim.dt=" + "x" * 1_000_000, "--out", str(o)], 2,
+     ["--set sim.dt=xxx", "...", "expected a number"]),
+    ("1 MB --set number", lambda t, o: [*SIM, "--set", "sim.dt=" + "1" * 1_000_000, "--out", str(o)], 2,
+     ["sim.dt = inf s is not finite"]),
+    ("1 MB CSV column name", lambda t, o: ["plot", str(_rig_with(t, "time_s," + "c" * 100_000 + "\n0,1\n", "run.csv")),
+                                          "--out", str(o / "p.png")], 2, ["unknown column", "(100000 characters)"]),
+    ("300-digit count", lambda t, o: [*SWEEP, "--param", "task.load=1:2:1e-300", "--out", str(o / "x.parquet")], 2,
+     ["--param task.load=1:2:1e-300", "1e+300 values", "10,000,000"]),
+    ("step of the smallest float", lambda t, o: [*SWEEP, "--param", "task.load=1:2:5e-324", "--out", str(o / "x.parquet")],
+     2, ["values, more than 10,000,000"]),
+    # values in range whose combination cannot run
+    ("dt 5e-324", lambda t, o: [*SIM, "--set", "sim.dt=5e-324", "--out", str(o)], 2,
+     ["sim.dt = 4.94066e-324 s", "steps per controller.sample_period", "sim.dt >= 1e-09 s"]),
+    ("dt 1e-300", lambda t, o: [*SIM, "--set", "sim.dt=1e-300", "--out", str(o)], 2, ["sim.dt = 1e-300 s", "1e+297 steps"]),
+    ("dt 1e-25", lambda t, o: [*SIM, "--set", "sim.dt=1e-25", "--out", str(o)], 2, ["sim.dt = 1e-25 s", "at most 1,000,000"]),
+    ("dt 1e-15", lambda t, o: [*SIM, "--set", "sim.dt=1e-15", "--out", str(o)], 2, ["sim.dt = 1e-15 s", "1e+12 steps"]),
+    ("dt 1e-9 for 6 s", lambda t, o: ["simulate", "--set", "sim.dt=1e-9", "--out", str(o)], 2,
+     ["6e+09 integration steps", "sim.dt = 1e-09 s", "limit of 1e+09", "--allow-large"]),
+    ("an hour at 20 us", lambda t, o: ["simulate", "--duration", "3600", "--set", "controller.sample_period=2e-5",
+                                       "--set", "sim.dt=2e-5", "--out", str(o)], 2,
+     ["sim.duration = 3600 s", "GiB of memory", "180,000,001 recorded samples"]),
+    ("muscle table of 100000 points", lambda t, o: [*SIM, "--set", "muscle.table_points=100000", "--out", str(o)], 2,
+     ["muscle.table_points = 100000", "[50, 10000]"]),
+    ("sweep case with dt 1e-9", lambda t, o: [*SWEEP, "--duration", "6", "--param", "sim.dt=2e-4,1e-9",
+                                              "--out", str(o / "x.parquet")], 2,
+     ["case 1 of the sweep (sim.dt = 1e-09)", "integration steps", "--allow-large"]),
+    # integers
+    ("seed above 2**63-1", lambda t, o: [*SIM, "--set", "sensors.seed=9223372036854775808", "--out", str(o)], 2,
+     ["sensors.seed = 9223372036854775808", "[0, 9223372036854775807]"]),
+    ("seed with a digit separator", lambda t, o: [*SIM, "--set", "sensors.seed=1_0", "--out", str(o)], 2,
+     ["--set sensors.seed=1_0", "expected an integer in [0, 9223372036854775807]"]),
+    ("full-width digits", lambda t, o: [*SIM, "--set", "sim.dt=\uff11e-4", "--out", str(o)], 2,
+     ["--set sim.dt=\uff11e-4", "expected a number"]),
+    ("duration with a digit separator", lambda t, o: ["simulate", "--duration", "1_0", "--out", str(o)], 2,
+     ["--duration", "'1_0'", "expected a number"]),
+    ("CSV cell with a digit separator", lambda t, o: [
+        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,1_0\n", "run.csv")), "--out", str(o / "p.png")], 2,
+     ["run.csv:3: column theta_deg: '1_0' is not a number"]),
+    ("CSV cell in full-width digits", lambda t, o: [
+        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,\uff12\n", "run.csv")), "--out", str(o / "p.png")], 2,
+     ["run.csv:3: column theta_deg", "is not a number"]),
+    ("sweep seed -1", lambda t, o: [*SWEEP, "--sample", "task.load=1:2", "--n", "3", "--seed", "-1",
+                                    "--out", str(o / "x.parquet")], 2, ["--seed", "-1", "[0, 9223372036854775807]"]),
+    ("sweep --n 1_0", lambda t, o: [*SWEEP, "--sample", "task.load=1:2", "--n", "1_0", "--out", str(o / "x.parquet")], 2,
+     ["--n", "'1_0'"]),
+    ("sweep --workers 0", lambda t, o: [*SWEEP, "--param", "task.load=1,2", "--workers", "0",
+                                        "--out", str(o / "x.parquet")], 2, ["--workers", "[1, 100000]"]),
+    ("sweep scheduler garbage", lambda t, o: [*SWEEP, "--param", "task.load=1,2", "--scheduler", "garbage",
+                                              "--out", str(o / "x.parquet")], 2,
+     ["--scheduler 'garbage'", "HOST:PORT"]),
+    # outputs
+    ("plot over a file that is not a PNG", lambda t, o: [
+        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,2\n", "run.csv")), "--out", str(_rig_with(t, NOT_PNG, "keep.png"))],
+     2, ["keep.png", "exists and is not a PNG"]),
+    ("plot to a name that is not .png", lambda t, o: [
+        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,2\n", "run.csv")), "--out", str(_rig_with(t, NOT_PNG, "x.txt"))],
+     2, ["x.txt", "ending in .png"]),
+    ("plot into a file as a folder", lambda t, o: [
+        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,2\n", "run.csv")),
+        "--out", str(_rig_with(t, NOT_PNG, "afile") / "x.png")], 2, ["afile is not a folder"]),
+]
+
+
+@pytest.mark.parametrize("case", HOSTILE, ids=[c[0] for c in HOSTILE])
+def test_hostile_input_is_one_bounded_line_within_a_time_limit(case, tmp_path, capsys):
+    import signal
+
+    name, build, status, parts = case
+    work = tmp_path / "in"
+    work.mkdir()
+    out = tmp_path / "out"
+    out.mkdir()
+    argv = build(work, out)
+    before = {p: p.read_bytes() for p in work.iterdir() if p.is_file() and p.stat().st_size < 2**20}
+
+    def hang(signum, frame):
+        raise _Hang(f"{name}: still running after {TIME_LIMIT_S} s")
+
+    previous = signal.signal(signal.SIGALRM, hang)
+    signal.alarm(TIME_LIMIT_S)
+    try:
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse
+            code = exc.code
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    captured = capsys.readouterr()
+    assert code == status, captured.err[:2000]
+    line = _one_line(captured.err)
+    for part in parts:
+        assert part in line, f"{part!r} not in: {line}"
+    assert captured.out == ""
+    assert _files(out) == [], "output was written"
+    assert not list(out.glob("*.parts")), "a sweep's parts folder was left"
+    for p, data in before.items():  # a refused --out is left as it was
+        assert p.read_bytes() == data
+
+
+def test_a_rig_file_with_a_byte_order_mark_runs(tmp_path, capsys):
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + RIG_TEXT.encode())
+    assert main(["simulate", "--rig", str(f), "--duration", "0.1", "--json"]) == 0
+    assert '"status": "ok"' in capsys.readouterr().out
+
+
+def test_integers_from_set_are_exact(tmp_path, capsys):
+    import json
+
+    for seed in ("9007199254740993", "9223372036854775807"):  # 2**53 + 1, and the largest seed
+        assert main(["simulate", "--duration", "0.01", "--set", f"sensors.seed={seed}", "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["provenance"]["seed"] == int(seed)
+
+
+@pytest.mark.parametrize("how,status,message", [
+    ("full", 1, "cannot write to standard output (No space left on device)"),
+    ("closed", 1, "cannot write to standard output (it is closed)"),
+])
+def test_an_unwritable_standard_output_is_one_line(how, status, message, tmp_path):
+    argv = [sys.executable, "-m", "pamarm.cli", "simulate", "--duration", "0.01"]
+    if how == "full":
+        with open("/dev/full", "w") as full:
+            r = subprocess.run(argv, stdout=full, stderr=subprocess.PIPE, text=True, timeout=120)
+    else:
+        r = subprocess.run(argv, stderr=subprocess.PIPE, text=True, timeout=120, close_fds=True,
+                           preexec_fn=lambda: os.close(1))
+    assert r.returncode == status
+    assert _one_line(r.stderr) == f"pamarm: error: {message}"
+
+
+def test_fifo_inputs_in_a_real_process_do_not_hang(tmp_path):
+    fifo = _fifo(tmp_path, "rig.toml")
+    for argv in (["simulate", "--rig", str(fifo)], ["plot", str(fifo), "--out", str(tmp_path / "p.png")]):
+        r = subprocess.run([sys.executable, "-m", "pamarm.cli", *argv], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and "FIFO" in _one_line(r.stderr)
