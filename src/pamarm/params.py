@@ -135,8 +135,8 @@ class MuscleParams(_Section):
     muscles_per_side: int = _p("", 1, 10, "muscles in parallel on each side, n_p (sharing one valve)", integer=True)
     eps_min: float = _p("", 1e-6, 0.05, "lowest tabulated contraction ratio")
     eps_max: float = _p("", 0.1, 0.95, "highest tabulated contraction ratio (clamp)")
-    # 10,000 points are 3.5e-5 apart in contraction, far below any effect on a run; each point costs
-    # about 1 ms to build, so the old bound (100,000) meant 100 s before the first step
+    # each point costs about 0.5-1 ms to build (the old bound, 100,000, meant 100 s before the first
+    # step); 2,000 and 10,000 points give the paper case's J_v within 7e-8 (relative): more buy nothing
     table_points: int = _p("", 50, 10000, "points of the uniform contraction table", integer=True)
 
     def _check(self):
