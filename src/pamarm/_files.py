@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
 import glob
 import hashlib
 import json
@@ -251,7 +252,10 @@ class FolderLock:
                 raise OutputError(f"{self.label}: cannot be opened ({exc.strerror or exc})") from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
+            except OSError as exc:
+                if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    self.fd = fd  # a file system without flock (some network ones): go on unlocked
+                    return self
                 holder = lock_holder(self.path)
                 os.close(fd)
                 raise FolderBusyError(f"{self.label}: in use by {holder}, which is writing there; wait for it to "
