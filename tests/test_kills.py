@@ -248,9 +248,17 @@ def test_a_full_disk_leaves_the_previous_set(small_disk):
                        timeout=600)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
     assert ("needs about" in r.stderr or "No space left" in r.stderr) and _visible(sim) == {} and _strays(sim) == []
+    # a sweep: the table is never half written; what was finished stays for the resume
     filler.unlink()
-    _run([*REPRODUCE, "--load", "8", "--out", str(folder)])
-    assert load_rig(folder / "config.toml").task.load == 8.0 and _strays(folder) == []
+    _fill(small_disk, leave=20_000)
+    table = small_disk / "mc.parquet"
+    r = subprocess.run([*PAMARM, "sweep", "--duration", "0.3", "--sample", "task.load=4:12", "--n", "400",
+                        "--chunk-size", "2", "--workers", "1", "--quiet", "--out", str(table)], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "No space left" in r.stderr, r.stderr
+    assert not table.exists() and not [p for p in small_disk.iterdir() if p.name.endswith(".tmp")]
+    for p in W.parts_dir(table).glob("*.parquet"):
+        assert W.read_fingerprint(p) is not None, p
 
 
 # --- sweep ----------------------------------------------------------------------------------------
