@@ -666,20 +666,21 @@ def check_sweep_cost(spec: SweepSpec, at_once: int = 1, *, allow_large: bool = F
         steps = np.where(reference, C.REFERENCE_STEPS_PER_SAMPLE, per_sample) * samples
     if not ok.any():
         return None
-    steps = np.where(ok, steps, -1.0)
-    worst = int(np.argmax(steps))
     noisy = bool(rig.sensors.angle_noise or rig.sensors.force_noise or rig.sensors.pressure_noise)
-    label = lambda i: ", ".join(f"{k} = {number_text(spec.cases[i][j])}" for k, j in idx.items()) or "the base rig"  # noqa: E731
-    c = C.cost_of(dt[worst], period[worst], duration[worst], str(col["sim.integrator"][worst]), noisy)
-    what = f"case {worst} of the sweep" if idx else "each case of the sweep"
-    C.check_cost(c, allow_large=allow_large, what=what, detail=label(worst) if idx else C.describe(rig))
-    big = int(np.argmax(np.where(ok, samples, -1.0)))
-    c = C.cost_of(dt[big], period[big], duration[big], str(col["sim.integrator"][big]), noisy)
-    kept = int(c.samples // spec.series_every + 1) * len(spec.series) * 32 * spec.chunk_size  # Python floats
-    c = dataclasses.replace(c, memory_bytes=c.memory_bytes + kept)
-    what = f"case {big} of the sweep" if idx else "each case of the sweep"
-    return C.check_cost(c, allow_large=allow_large, at_once=at_once, what=what,
-                        detail=label(big) if idx else C.describe(rig))
+
+    def check(i: int, extra_bytes: int = 0, runs: int = 1):
+        c = C.cost_of(dt[i], period[i], duration[i], str(col["sim.integrator"][i]), noisy)
+        c = dataclasses.replace(c, memory_bytes=c.memory_bytes + extra_bytes)
+        if idx:
+            detail = ", ".join(f"{k} = {number_text(spec.cases[i][j])}" for k, j in idx.items())
+            return C.check_cost(c, allow_large=allow_large, at_once=runs, what=f"case {i} of the sweep", detail=detail)
+        return C.check_cost(c, allow_large=allow_large, at_once=runs, what="each case of the sweep",
+                            detail=C.describe(rig))
+
+    check(int(np.argmax(np.where(ok, steps, -1.0))))  # the most steps
+    big = int(np.argmax(np.where(ok, samples, -1.0)))  # the most memory, in every worker at once
+    kept = int(samples[big] // spec.series_every + 1) * len(spec.series) * 32 * spec.chunk_size  # Python floats
+    return check(big, kept, at_once)
 
 
 def _clean_temporaries(out: Path, parts: Path) -> None:
