@@ -239,10 +239,18 @@ def test_measured_run_is_overlaid_and_compared(rig, tmp_path):
     md = (tmp_path / "a" / "report.md").read_text()
     assert "## Measured run" in md and "`theta_deg`" in md
 
-    shifted = type(same)(same.time, dict(same.columns, theta=same["theta"] + 8 * DEG), "shifted.csv", {})
+    # the CSV's metadata and name are the user's text: shown literally, never as markup or terminal codes
+    hostile = {"operator": "<script>alert(1)</script>", "note": "\x1b[31mred\x1b[0m | `x` *y* [l](http://e)"}
+    shifted = type(same)(same.time, dict(same.columns, theta=same["theta"] + 8 * DEG), "shift<b>ed.csv", hostile)
     rep = reproduce(rig, tmp_path / "b", weights=Weights(1, 0), measured=shifted, sensitivity=False)
     assert rep.claims[-1].verdict == "not reproduced"
     assert "RMS angle difference is 8.00 deg" in rep.claims[-1].evidence
+    md, page = ((tmp_path / "b" / name).read_text() for name in ("report.md", "report.html"))
+    for text in (md, page):
+        assert "<script>" not in text and "<b>" not in text and "\x1b" not in text
+        assert "&lt;script&gt;alert(1)&lt;/script&gt;" in text and "shift&lt;b&gt;ed.csv" in text
+    assert r"red \| \`x\` \*y\* \[l\](http://e)" in md  # no table cell, code, emphasis or link
+    assert "red | `x` *y* [l](http://e)" in page and "<code>x</code>" not in page
 
 
 def test_a_short_measured_run_cannot_confirm_fig10(rig, tmp_path):
