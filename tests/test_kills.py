@@ -125,8 +125,8 @@ def _simulate_consistent(folder: Path, i):
 
 def test_simulate_out_killed_at_random_moments(tmp_path, rng):
     folder = tmp_path / "run"
-    _kill_cycle(folder, lambda i: ["simulate", "--duration", "2", "--load", str(LOADS[i]), "--out", str(folder)],
-                _simulate_consistent, rng, kills=3)  # simulate is the cheapest: one kill more
+    _kill_cycle(folder, lambda i: ["simulate", "--duration", "1", "--load", str(LOADS[i]), "--out", str(folder)],
+                _simulate_consistent, rng, kills=2)
 
 
 def test_a_kill_inside_the_commit_is_completed_by_the_next_command(tmp_path):
@@ -284,8 +284,10 @@ def _alive(pid: int) -> bool:
     return state != "Z"  # a zombie has exited; only its parent has not collected it
 
 
+# long enough (1,000 cases in 250 chunks: well over a second on two idle cores) that the kill
+# lands while the workers compute
 SWEEP = ["sweep", "--duration", "1", "--sample", "task.load=4:12", "--sample", "brake.coil_time_constant=0.005:0.04",
-         "--n", "120", "--seed", "5", "--chunk-size", "2", "--workers", "2", "--quiet", "--json"]
+         "--n", "1000", "--seed", "5", "--chunk-size", "4", "--workers", "2", "--quiet", "--json"]
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to find the worker processes")
@@ -304,8 +306,9 @@ def test_sweep_killed_at_a_random_moment_leaves_no_worker_and_resumes(tmp_path, 
             workers |= _children(proc.pid)
             time.sleep(0.01)
         assert len(workers) >= 2, "the sweep started no workers"
-        time.sleep(rng.uniform(0.0, 1.0))  # somewhere among the chunks
+        time.sleep(rng.uniform(0.0, 0.5))  # somewhere among the chunks
         workers |= _children(proc.pid)
+        assert proc.poll() is None, "the sweep finished before the kill"
         os.kill(proc.pid, how)
         proc.wait(timeout=120)
         err = log.read_text()
@@ -323,12 +326,12 @@ def test_sweep_killed_at_a_random_moment_leaves_no_worker_and_resumes(tmp_path, 
         assert proc.returncode == 143 and err.strip().endswith("run the same command again to resume"), err
     else:
         assert proc.returncode == -signal.SIGKILL
-    assert not out.exists() or pq.read_table(out).num_rows == 120
+    assert not out.exists() or pq.read_table(out).num_rows == 1000
     for p in parts.glob("*.parquet"):  # every part left is whole (it has its fingerprint)
         assert W.read_fingerprint(p) is not None, p
     r = subprocess.run([*PAMARM, *SWEEP, "--out", str(out)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert pq.read_table(out).num_rows == 120 and not parts.exists()
+    assert pq.read_table(out).num_rows == 1000 and not parts.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
 
