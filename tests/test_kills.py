@@ -2,9 +2,9 @@
 left once the next run has been there, no worker outlives its sweep, and two sweeps into one
 output do not both run.
 
-The kill moments are random (uniform over the time a complete run took on this machine, so that
-they land in every phase: start-up, computing, writing, committing); the seed is printed on
-failure and can be set with PAMARM_KILL_SEED.
+The kill moments are random, uniform from 0.1 to 1.5 times what a complete run took on this
+machine, so that they land in every phase (start-up, computing, writing, committing, done); the
+seed is printed on failure and can be set with PAMARM_KILL_SEED.
 """
 
 import hashlib
@@ -94,7 +94,7 @@ def _kill_cycle(folder: Path, argv_of, check_content, rng, kills: int = 2) -> li
     check_content(folder, 0)
     outcomes = []
     for i in range(1, kills + 1):
-        delay = rng.uniform(0.2 * took, 1.1 * took)
+        delay = rng.uniform(0.1 * took, 1.5 * took)  # from start-up to past the end of a run
         why = f"kill {i} after {delay:.2f} s of a {took:.2f} s run (PAMARM_KILL_SEED={SEED})"
         _run_and_kill(argv_of(i), delay)
         outcome, old, run = _one_set(folder, old, run, why)
