@@ -16,11 +16,10 @@ the loader reads it into ``muscle.map_pressure``, ``muscle.map_contraction`` and
 
 from __future__ import annotations
 
-import csv
-import math
 from pathlib import Path
 
 from pamarm._files import atomic_output, read_text_file
+from pamarm.io.csvtable import read_numeric_table
 from pamarm.params import PamarmError
 
 #: header name -> (quantity, factor to SI)
@@ -49,49 +48,26 @@ def read_force_map(path: str | Path, label: str | None = None) -> dict[str, list
     p = Path(path)
     where = label or str(p)
     text = read_text_file(p, where, "force-map CSV file", ForceMapError, encoding="utf-8-sig")
-    header: list[str] | None = None
-    factors: list[tuple[str, float]] = []
-    out: dict[str, list[float]] = {q: [] for q in QUANTITIES}
-    for lineno, line in enumerate(text.splitlines(), start=1):
-        stripped = line.strip()
-        if not stripped or stripped.startswith("#"):
-            continue
-        try:
-            cells = [c.strip() for c in next(csv.reader([line]))]
-        except csv.Error as exc:
-            raise ForceMapError(f"{where}:{lineno}: not a valid CSV line ({exc})") from None
-        if header is None:
-            header = cells
-            seen = {}
-            for name in header:
-                if name not in COLUMNS:
-                    raise ForceMapError(f"{where}:{lineno}: unknown column {name!r}; known columns: {', '.join(COLUMNS)}")
-                quantity = COLUMNS[name][0]
-                if quantity in seen:
-                    raise ForceMapError(f"{where}:{lineno}: columns {seen[quantity]!r} and {name!r} both give the {quantity}")
-                seen[quantity] = name
-                factors.append(COLUMNS[name])
-            missing = [q for q in QUANTITIES if q not in seen]
-            if missing:
-                raise ForceMapError(f"{where}:{lineno}: the header has no {missing[0]} column (expected e.g. "
-                                    f"pressure_kpa,contraction,force_n)")
-            continue
-        if len(cells) != len(header):
-            raise ForceMapError(f"{where}:{lineno}: expected {len(header)} values (one per header column), got {len(cells)}")
-        for name, (quantity, factor), cell in zip(header, factors, cells):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise ForceMapError(f"{where}:{lineno}: column {name}: {cell!r} is not a number") from None
-            if not math.isfinite(v):
-                raise ForceMapError(f"{where}:{lineno}: column {name}: {cell!r} is not finite")
-            out[quantity].append(v * factor)
-        if len(out["force"]) > MAX_POINTS:
-            raise ForceMapError(f"{where}: more than {MAX_POINTS} points")
-    if header is None:
-        raise ForceMapError(f"{where}: no header line (expected pressure_kpa,contraction,force_n)")
-    if not out["force"]:
-        raise ForceMapError(f"{where}: the header is not followed by any point")
+
+    def check_header(header: list[str], lineno: int) -> None:
+        seen: dict[str, str] = {}
+        for name in header:
+            quantity = COLUMNS[name][0]
+            if quantity in seen:
+                raise ForceMapError(f"{where}:{lineno}: columns {seen[quantity]!r} and {name!r} both give the {quantity}")
+            seen[quantity] = name
+        missing = [q for q in QUANTITIES if q not in seen]
+        if missing:
+            raise ForceMapError(f"{where}:{lineno}: the header has no {missing[0]} column (expected e.g. "
+                                f"pressure_kpa,contraction,force_n)")
+
+    table = read_numeric_table(text, where, ForceMapError, COLUMNS, check_header=check_header,
+                               header_hint="expected pressure_kpa,contraction,force_n", max_rows=MAX_POINTS,
+                               what="points")
+    out: dict[str, list[float]] = {}
+    for j, name in enumerate(table.header):
+        quantity, factor = COLUMNS[name]
+        out[quantity] = (table.data[:, j] * factor).tolist()
     return {"map_pressure": out["pressure"], "map_contraction": out["contraction"], "map_force": out["force"]}
 
 

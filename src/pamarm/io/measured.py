@@ -20,24 +20,20 @@ in Pa.
 
 from __future__ import annotations
 
-import csv
-import math
-import re
-from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from pamarm._files import CSV_FILE_LIMIT, read_text_file
-from pamarm._text import excerpt, is_plain_number, printable
+from pamarm._text import printable
+from pamarm.io.csvtable import read_numeric_table
 from pamarm.params import PamarmError
 from pamarm.sim import signals as S
 
 #: CSV column name -> (internal signal name, factor from the CSV unit to SI)
 KNOWN_COLUMNS: dict[str, tuple[str, float]] = {s[2]: (s[0], 1.0 / s[3]) for s in S.SIGNALS}
 REQUIRED_COLUMNS = ("time_s", "theta_deg")
-_META = re.compile(r"^#\s*([A-Za-z0-9_.\- ]+?)\s*[:=]\s*(.*?)\s*$")
 
 
 class MeasuredRunError(PamarmError, ValueError):
@@ -94,70 +90,24 @@ def load_measured_run(path: str | Path, *, limit: int = CSV_FILE_LIMIT) -> Measu
     p = Path(path)
     text = _read_text(p, limit)
     where = printable(str(p), 200)
-    metadata: dict[str, str] = {}
-    header: list[str] | None = None
-    header_line = 0
-    values = array("d")  # row after row: 8 bytes a value, not a Python float each
-    n_rows = 0
-    t_prev = -math.inf
-    lines = text.splitlines()
+
+    def check_header(header: list[str], lineno: int) -> None:
+        for name in REQUIRED_COLUMNS:
+            if name not in header:
+                raise MeasuredRunError(f"{where}:{lineno}: the required column {name!r} is missing "
+                                       f"(required: {', '.join(REQUIRED_COLUMNS)})")
+
+    table = read_numeric_table(text, where, MeasuredRunError, KNOWN_COLUMNS, known_list=_known_list,
+                               check_header=check_header,
+                               header_hint=f"expected columns such as {', '.join(REQUIRED_COLUMNS)}")
     del text
-    for lineno, line in enumerate(lines, start=1):
-        stripped = line.strip()
-        if not stripped:
-            continue
-        if stripped.startswith("#"):
-            m = _META.match(stripped)
-            if m:
-                metadata[m.group(1).strip()] = m.group(2)
-            continue
-        try:
-            cells = [c.strip() for c in next(csv.reader([line]))]
-        except csv.Error as exc:  # e.g. a field longer than the csv module's limit
-            raise MeasuredRunError(f"{where}:{lineno}: not a valid CSV line ({exc})") from None
-        if header is None:
-            header, header_line = cells, lineno
-            seen: set[str] = set()
-            for name in header:
-                if name == "":
-                    raise MeasuredRunError(f"{where}:{lineno}: the header has an empty column name")
-                if name not in KNOWN_COLUMNS:
-                    raise MeasuredRunError(f"{where}:{lineno}: unknown column {excerpt(name)}; known columns: "
-                                           f"{_known_list()}")
-                if name in seen:
-                    raise MeasuredRunError(f"{where}:{lineno}: column {name!r} appears twice in the header")
-                seen.add(name)
-            for name in REQUIRED_COLUMNS:
-                if name not in seen:
-                    raise MeasuredRunError(f"{where}:{lineno}: the required column {name!r} is missing "
-                                           f"(required: {', '.join(REQUIRED_COLUMNS)})")
-            time_col = header.index("time_s")
-            continue
-        if len(cells) != len(header):
-            raise MeasuredRunError(f"{where}:{lineno}: expected {len(header)} values (one per header column), "
-                                   f"got {len(cells)}")
-        for name, cell in zip(header, cells):
-            try:
-                if not is_plain_number(cell):  # float() would read 1_0 and full-width digits
-                    raise ValueError
-                v = float(cell)
-            except ValueError:
-                raise MeasuredRunError(f"{where}:{lineno}: column {name}: {excerpt(cell)} is not a number") from None
-            if not math.isfinite(v):
-                raise MeasuredRunError(f"{where}:{lineno}: column {name}: {excerpt(cell)} is not finite")
-            values.append(v)
-        n_rows += 1
-        t = values[-len(header) + time_col]
-        if not t > t_prev:
-            raise MeasuredRunError(f"{where}:{lineno}: column time_s: {cell_text(t)} s does not increase "
-                                   f"(previous sample {cell_text(t_prev)} s); time must be strictly increasing")
-        t_prev = t
-    if header is None:
-        raise MeasuredRunError(f"{where}: no header line (expected columns such as {', '.join(REQUIRED_COLUMNS)})")
-    if not n_rows:
-        raise MeasuredRunError(f"{where}:{header_line}: the header is not followed by any data")
-    data = np.frombuffer(values, dtype=float).reshape(n_rows, len(header))
-    time = data[:, header.index("time_s")]
+    header, data = table.header, table.data
+    time = table.column("time_s")
+    bad = np.flatnonzero(np.diff(time) <= 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise MeasuredRunError(f"{where}:{int(table.lines[i])}: column time_s: {cell_text(time[i])} s does not increase "
+                               f"(previous sample {cell_text(time[i - 1])} s); time must be strictly increasing")
     if np.count_nonzero(time >= 0.0) < 2:
         raise MeasuredRunError(f"{where}: fewer than two samples at or after time 0 (the step command); "
                                f"time runs from {cell_text(time[0])} to {cell_text(time[-1])} s")
@@ -165,7 +115,7 @@ def load_measured_run(path: str | Path, *, limit: int = CSV_FILE_LIMIT) -> Measu
     for j, name in enumerate(header):
         signal, factor = KNOWN_COLUMNS[name]
         columns[signal] = data[:, j] * factor
-    return MeasuredRun(time=columns["time"], columns=columns, source=str(p), metadata=metadata)
+    return MeasuredRun(time=columns["time"], columns=columns, source=str(p), metadata=table.metadata)
 
 
 def cell_text(v: float) -> str:
