@@ -13,13 +13,24 @@ import sys
 from pamarm import __version__
 from pamarm.params import PamarmError
 
-COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator")
+COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator", "explore")
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2 (argparse prints usage too)
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
+
+
+def error_line(exc: BaseException) -> str:
+    """The one line (no newline) the CLI prints on stderr for an error pamarm raised on purpose: bad
+    input, an unknown key, an infeasible task. ``pamarm explore`` shows the same line in the page."""
+    return f"pamarm: error: {exc}"
+
+
+def failure_line(exc: BaseException) -> str:
+    """The one line for a simulation that stopped on a non-finite state or a violated bound."""
+    return f"pamarm: simulation failed: {exc}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
         return int(args.func(args) or 0)
     except PamarmError as exc:
-        sys.stderr.write(f"pamarm: error: {exc}\n")
+        sys.stderr.write(error_line(exc) + "\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("pamarm: interrupted\n")

@@ -38,6 +38,14 @@ def add_rig_options(p: argparse.ArgumentParser, *, controller: bool = True) -> N
 
 def rig_from_args(args) -> Rig:
     """Load the rig and apply the options: --set first, then the named options (in SI)."""
+    changes = rig_changes(args)
+    rig = load_rig(args.rig, None)
+    return rig.replace(**changes) if changes else rig
+
+
+def rig_changes(args) -> dict[str, dict]:
+    """The changes the options make to the rig file's values, in SI: ``{section: {key: value}}``
+    (for :meth:`Rig.replace`); ``pamarm explore`` applies them to the rig it loaded once."""
     changes = parse_overrides(args.set)
     named = {
         ("task", "target"): getattr(args, "target", None),
@@ -53,5 +61,4 @@ def rig_from_args(args) -> Rig:
             changes.setdefault(section, {})[key] = value * scale.get((section, key), 1.0) if not isinstance(value, str) else value
     if getattr(args, "theta_alpha", None) is not None and args.theta_alpha <= 0:
         raise ParameterError(f"--theta-alpha {args.theta_alpha:g}: the dissipation section must be in (0, theta_d] deg")
-    rig = load_rig(args.rig, None)
-    return rig.replace(**changes) if changes else rig
+    return changes

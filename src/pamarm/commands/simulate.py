@@ -19,6 +19,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from pamarm.cli import failure_line
     from pamarm.io.output import RESULT_FILES, prepare_dir, summary, write_result
     from pamarm.sim.engine import SimulationError, simulate
 
@@ -30,7 +31,7 @@ def run(args) -> int:
         code = 0
     except SimulationError as exc:
         result = exc.result
-        sys.stderr.write(f"pamarm: simulation failed: {exc}\n")
+        sys.stderr.write(failure_line(exc) + "\n")
         code = 1
     command = ["pamarm", *sys.argv[1:]]
     if args.out:
