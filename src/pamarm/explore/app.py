@@ -156,7 +156,7 @@ class Explorer:
     def _slider(self, c: Control) -> pn.widgets.EditableFloatSlider:
         value = self.settings.values[c.name]
         w = pn.widgets.EditableFloatSlider(
-            name=f"{c.label} [{c.unit}]", start=min(c.soft[0], value), end=max(c.soft[1], value), step=c.step,
+            label=f"{c.label} [{c.unit}]", start=min(c.soft[0], value), end=max(c.soft[1], value), step=c.step,
             value=value, fixed_start=c.bounds[0], fixed_end=c.bounds[1], sizing_mode="stretch_width",
             css_classes=[f"pamarm-control-{c.name}"],
         )
@@ -182,7 +182,7 @@ class Explorer:
                                                   sizing_mode="stretch_width")
         free_names = list(dict.fromkeys(c.name for law in m.laws for c in m.free[law]))
         self.free_box = pn.Column(*[self.slider_boxes[n] for n in free_names], margin=0, sizing_mode="stretch_width")
-        self.reset = pn.widgets.Button(name="Reset to the rig's values", button_type="light", sizing_mode="stretch_width")
+        self.reset = pn.widgets.Button(label="Reset to the rig's values", color="light", sizing_mode="stretch_width")
         self.reset.on_click(self._on_reset)
         self.controls = pn.Column(
             pn.pane.HTML("<b>Brake law</b>"), self.law, pn.pane.Bokeh(self.law_doc, sizing_mode="stretch_width"),
@@ -197,17 +197,17 @@ class Explorer:
         # one Div of fixed size for the metrics and the command line: a change of its text then
         # needs no new layout of the page (each one costs tens of ms in the browser)
         self.metrics = _div("pamarm-metrics", width=430, height=360, styles={"overflow-y": "auto"})
-        self.pin = pn.widgets.Button(name="Pin this run", button_type="primary", css_classes=["pamarm-pin"])
+        self.pin = pn.widgets.Button(label="Pin this run", color="primary", css_classes=["pamarm-pin"])
         self.pin.on_click(self._on_pin)
-        self.unpin = pn.widgets.Button(name="Unpin", button_type="light", disabled=True, css_classes=["pamarm-unpin"])
+        self.unpin = pn.widgets.Button(label="Unpin", color="light", disabled=True, css_classes=["pamarm-unpin"])
         self.unpin.on_click(self._on_unpin)
         self.download_config = pn.widgets.FileDownload(callback=self._config_file, filename="config.toml",
-                                                       label="config.toml", button_type="success",
+                                                       label="config.toml", color="success",
                                                        css_classes=["pamarm-download-config"])
         self.download_csv = pn.widgets.FileDownload(callback=self._csv_file, filename="timeseries.csv",
-                                                    label="timeseries.csv", button_type="success",
+                                                    label="timeseries.csv", color="success",
                                                     css_classes=["pamarm-download-csv"])
-        self.sweep_button = pn.widgets.Button(name="Run the θα sweep (Fig 9)", button_type="primary",
+        self.sweep_button = pn.widgets.Button(label="Run the θα sweep (Fig 9)", color="primary",
                                               css_classes=["pamarm-sweep"])
         self.sweep_button.on_click(self._on_sweep)
         self.sweep_progress = pn.indicators.Progress(value=0, max=100, visible=False, width=160,

@@ -26,10 +26,26 @@ def _import_panel():
         raise ExploreError(f"pamarm explore needs Panel, which is not installed: {INSTALL_HINT}") from None
 
 
-def _free_port(address: str) -> int:
-    with socket.socket(socket.AF_INET6 if ":" in address else socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((address, 0))
-        return s.getsockname()[1]
+def _port_error(address: str, port: int, exc: OSError) -> ExploreError:
+    why = "address already in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
+    return ExploreError(f"--port {port}: cannot serve on {address}:{port} ({why}); choose another --port, "
+                        f"or --port 0 for any free port")
+
+
+def _usable_port(address: str, port: int) -> int:
+    """``port`` if ``address:port`` can be bound now (a free one for 0); a one-line error if not."""
+    family = socket.AF_INET6 if ":" in address else socket.AF_INET
+    try:
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server will
+            s.bind((address, port))
+            return s.getsockname()[1]
+    except socket.gaierror as exc:
+        raise ExploreError(f"--address {address}: not an address of this computer ({exc.strerror})") from None
+    except OSError as exc:
+        if exc.errno == errno.EADDRNOTAVAIL:
+            raise ExploreError(f"--address {address}: not an address of this computer") from None
+        raise _port_error(address, port, exc) from None
 
 
 def _origins(address: str, port: int) -> list[str]:
@@ -61,6 +77,7 @@ def build_server(rig_path: str | None, *, port: int = 5006, address: str = "127.
 
     rig = load_rig(rig_path)
     model = ExplorerModel(rig, rig_path)
+    port = _usable_port(address, port)  # before the warm-up: a port in use fails at once
     say("pamarm explore: preparing the simulation (the first run after an install compiles the kernel)")
     try:
         simulate(rig, throw=False)
@@ -73,15 +90,11 @@ def build_server(rig_path: str | None, *, port: int = 5006, address: str = "127.
     def page():
         return Explorer(model).view()
 
-    if port == 0:
-        port = _free_port(address)
     try:
         server = pn.serve({"/": page}, port=port, address=address, websocket_origin=_origins(address, port),
                           show=False, start=False, title="pamarm explore", verbose=False)
     except OSError as exc:
-        why = "address already in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
-        raise ExploreError(f"--port {port}: cannot serve on {address}:{port} ({why}); choose another --port, "
-                           f"or --port 0 for any free port") from None
+        raise _port_error(address, port, exc) from None
     return server, url_for(address, port)
 
 
