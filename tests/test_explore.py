@@ -141,10 +141,8 @@ def test_pin_keeps_the_run_and_the_table_compares(explorer):
     assert explorer.pinned[1] is first and explorer.result is not first
     assert len(explorer.pinned_source.data["theta_deg"]) == len(first) == 6001
     assert f"data-pinned='{first.metrics['speed_integral_rad']!r}'" in explorer.metrics.text
-    assert all(item.visible for item in explorer._pinned_items)
     explorer._on_unpin(None)
     assert explorer.pinned is None and len(explorer.pinned_source.data["theta_deg"]) == 0
-    assert not any(item.visible for item in explorer._pinned_items)
 
 
 def test_sweep_progress_is_shown(explorer):

@@ -14,11 +14,13 @@ import io
 import math
 import re
 import threading
+import typing as t
 import time
 from functools import partial
 
 import numpy as np
 import panel as pn
+from bokeh.layouts import gridplot
 from bokeh.models import ColumnDataSource, CustomJS, Div, HoverTool, LinearAxis, Range1d, Span
 
 from pamarm.cli import error_line, failure_line
@@ -44,6 +46,7 @@ METRIC_ROWS = (
 )
 
 CURRENT_COLOUR, PINNED_COLOUR, SECTION_COLOUR, TARGET_COLOUR = "#1f77b4", "#9467bd", "#ff7f0e", "#d62728"
+SECOND_COLOUR, COMMAND_COLOUR = "#2ca02c", "#8c564b"
 
 DISCONNECTED = ("Lost the connection to the pamarm explore server: this page no longer updates. "
                 "Start pamarm explore again and reload the page.")
@@ -94,6 +97,18 @@ def _set_data(source: ColumnDataSource, data: dict) -> None:
         source.data = data
 
 
+def _span(*arrays, pad: float = 0.05) -> tuple[float, float]:
+    """A plot range over the finite values of ``arrays``, padded by ``pad`` of its width."""
+    values = [np.asarray(a, dtype=float) for a in arrays if len(a)]
+    values = np.concatenate(values) if values else np.zeros(0)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return 0.0, 1.0
+    lo, hi = float(values.min()), float(values.max())
+    margin = pad * (hi - lo) if hi > lo else max(abs(hi), 1.0) * pad
+    return lo - margin, hi + margin
+
+
 def _fmt(value, decimals: int) -> str:
     return "—" if value is None else f"{value:.{decimals}f}"
 
@@ -101,7 +116,9 @@ def _fmt(value, decimals: int) -> str:
 def _figure(name: str, title: str, y_label: str, height: int, x_range=None):
     from bokeh.plotting import figure
 
-    kwargs = {"x_range": x_range} if x_range is not None else {}
+    # fixed ranges that the server sets from the data: a DataRange1d would be computed in the page and
+    # sent back to the server after every change, a second round trip for nothing
+    kwargs = {"x_range": x_range if x_range is not None else Range1d(0, 1), "y_range": Range1d(0, 1)}
     fig = figure(title=title, height=height, sizing_mode="stretch_width", tools="pan,xwheel_zoom,box_zoom,reset,save",
                  active_scroll=None, x_axis_label="time [s]", y_axis_label=y_label,
                  css_classes=[f"pamarm-figure-{name}"], **kwargs)
@@ -110,11 +127,19 @@ def _figure(name: str, title: str, y_label: str, height: int, x_range=None):
     return fig
 
 
-def _legend(fig) -> None:
-    fig.legend.location = "bottom_right"
-    fig.legend.click_policy = "hide"
-    fig.legend.label_text_font_size = "11px"
-    fig.legend.background_fill_alpha = 0.7
+def _key(items) -> Div:
+    """A static key above a figure: (kind, colour, dash, label) per entry, kind ``line`` or ``box``."""
+    parts = []
+    for kind, colour, dash, label in items:
+        if kind == "box":
+            mark = f"<rect x='0' y='1' width='22' height='8' fill='{colour}' fill-opacity='0.3'/>"
+        else:
+            dashes = f' stroke-dasharray="{dash}"' if dash else ""
+            mark = f"<line x1='0' y1='5' x2='22' y2='5' stroke='{colour}' stroke-width='2'{dashes}/>"
+        parts.append(f"<span style='white-space:nowrap;margin-right:14px'><svg width='22' height='10'>{mark}</svg> "
+                     f"{html.escape(label)}</span>")
+    return Div(text=f"<div style='font-size:12px;color:#333'>{''.join(parts)}</div>", sizing_mode="stretch_width",
+               margin=(0, 5, 0, 50))
 
 
 def _run_columns(result) -> dict[str, np.ndarray]:
@@ -136,6 +161,17 @@ _EMPTY = {k: np.zeros(0) for k in ("time", "theta_deg", "brake_cmd_v", "brake_to
                                    "vibration_energy_j", "brake_dissipated_j")}
 
 
+class _PromptSlider(pn.widgets.FloatSlider):
+    """A slider whose moves reach the server at once: Panel waits 50 ms for more changes by default,
+    half the explorer's budget; the explorer folds changes that queue up itself (request_update)."""
+
+    _priority_changes: t.ClassVar[list[str]] = ["value", "value_throttled"]
+
+
+class _EditableSlider(pn.widgets.EditableFloatSlider):
+    _slider_widget: t.ClassVar[type] = _PromptSlider
+
+
 class Explorer:
     """The page of one browser session."""
 
@@ -155,7 +191,7 @@ class Explorer:
     # widgets -----------------------------------------------------------------------------------
     def _slider(self, c: Control) -> pn.widgets.EditableFloatSlider:
         value = self.settings.values[c.name]
-        w = pn.widgets.EditableFloatSlider(
+        w = _EditableSlider(
             label=f"{c.label} [{c.unit}]", start=min(c.soft[0], value), end=max(c.soft[1], value), step=c.step,
             value=value, fixed_start=c.bounds[0], fixed_end=c.bounds[1], sizing_mode="stretch_width",
             css_classes=[f"pamarm-control-{c.name}"],
@@ -218,64 +254,65 @@ class Explorer:
 
     # figures -----------------------------------------------------------------------------------
     def _build_figures(self) -> None:
+        """Angle, brake and energies share the time axis (drawn on the bottom one only) and one
+        toolbar; their keys are static HTML above them, not Bokeh legends, which the page would
+        measure and paint again at every change (together with three toolbars that was about half
+        of the browser's work per change)."""
         self.current = ColumnDataSource(dict(_EMPTY), name="pamarm-current")
         self.pinned_source = ColumnDataSource(dict(_EMPTY), name="pamarm-pinned")
-        self.fig_angle = _figure("angle", "Joint angle", "angle [deg]", 330)
-        x = self.fig_angle.x_range
-        # the target and the dissipation section as glyphs (not annotations), so the legend shows them
         self.marks = ColumnDataSource({"left": [], "right": [], "bottom": [], "top": []}, name="pamarm-section")
         self.target_line = ColumnDataSource({"time": [], "theta_deg": []}, name="pamarm-target")
         self.pinned_target_line = ColumnDataSource({"time": [], "theta_deg": []}, name="pamarm-pinned-target")
-        self.fig_angle.quad(left="left", right="right", bottom="bottom", top="top", source=self.marks,
-                            fill_color=SECTION_COLOUR, fill_alpha=0.13, line_alpha=0, legend_label="dissipation section")
-        self.fig_angle.line("time", "theta_deg", source=self.pinned_target_line, color=PINNED_COLOUR,
-                            line_dash="dotted", legend_label="pinned: target")
-        self.fig_angle.line("time", "theta_deg", source=self.pinned_source, color=PINNED_COLOUR, line_dash="dashed",
-                            line_width=1.5, legend_label="pinned", name="pamarm-pinned-angle")
-        self.fig_angle.line("time", "theta_deg", source=self.target_line, color=TARGET_COLOUR, line_dash="dashed",
-                            line_width=1.5, legend_label="target θd")
-        current_angle = self.fig_angle.line("time", "theta_deg", source=self.current, color=CURRENT_COLOUR,
-                                            line_width=2, legend_label="current", name="pamarm-current-angle")
-        self.fig_angle.add_tools(HoverTool(tooltips=[("t", "@time{0.000} s"), ("θ", "@theta_deg{0.00}°")],
-                                           mode="vline", renderers=[current_angle]))
-        _legend(self.fig_angle)
+        pinned = {"color": PINNED_COLOUR, "line_dash": "dashed", "line_width": 1.5}
+
+        fig = self.fig_angle = _figure("angle", "Joint angle", "angle [deg]", 300)
+        x = fig.x_range
+        fig.quad(left="left", right="right", bottom="bottom", top="top", source=self.marks, fill_color=SECTION_COLOUR,
+                 fill_alpha=0.13, line_alpha=0)
+        fig.line("time", "theta_deg", source=self.pinned_target_line, color=PINNED_COLOUR, line_dash="dotted")
+        fig.line("time", "theta_deg", source=self.pinned_source, name="pamarm-pinned-angle", **pinned)
+        fig.line("time", "theta_deg", source=self.target_line, color=TARGET_COLOUR, line_dash="dashed", line_width=1.5)
+        current_angle = fig.line("time", "theta_deg", source=self.current, color=CURRENT_COLOUR, line_width=2,
+                                 name="pamarm-current-angle")
+        fig.add_tools(HoverTool(tooltips=[("t", "@time{0.000} s"), ("θ", "@theta_deg{0.00}°")], mode="vline",
+                                renderers=[current_angle]))
 
         # brake: torques on the left axis, the command voltage on the right
-        fig = _figure("brake", "Brake torque and command", "torque [N m]", 250, x)
-        rig = self.model.rig
-        fig.extra_y_ranges = {"volt": Range1d(-0.05 * rig.brake.max_voltage, 1.05 * rig.brake.max_voltage)}
+        fig = self.fig_brake = _figure("brake", "Brake torque and command", "torque [N m]", 220, x)
+        volts = self.model.rig.brake.max_voltage
+        fig.extra_y_ranges = {"volt": Range1d(-0.05 * volts, 1.05 * volts)}
         fig.add_layout(LinearAxis(y_range_name="volt", axis_label="command [V]"), "right")
-        torque = [
-            fig.line("time", "brake_torque_nm", source=self.pinned_source, color=PINNED_COLOUR, line_dash="dashed",
-                     legend_label="pinned: torque on the arm"),
-            fig.line("time", "brake_torque_cmd_nm", source=self.current, color="#2ca02c", line_dash="dotted",
-                     line_width=1.5, legend_label="commanded τm"),
-            fig.line("time", "brake_torque_nm", source=self.current, color=CURRENT_COLOUR, line_width=1.5,
-                     legend_label="torque on the arm (signed)"),
-        ]
-        fig.y_range.renderers = torque
-        fig.line("time", "brake_cmd_v", source=self.pinned_source, color=PINNED_COLOUR, line_dash="dotdash",
-                 y_range_name="volt", legend_label="pinned: command")
-        fig.line("time", "brake_cmd_v", source=self.current, color="#8c564b", line_width=1, alpha=0.8,
-                 y_range_name="volt", legend_label="command [V], right axis")
-        _legend(fig)
-        fig.legend.location = "top_right"
-        self.fig_brake = fig
+        fig.line("time", "brake_torque_nm", source=self.pinned_source, **pinned)
+        fig.line("time", "brake_cmd_v", source=self.current, color=COMMAND_COLOUR, line_width=1, alpha=0.8,
+                 y_range_name="volt")
+        fig.line("time", "brake_torque_cmd_nm", source=self.current, color=SECOND_COLOUR, line_dash="dotted",
+                 line_width=1.5)
+        fig.line("time", "brake_torque_nm", source=self.current, color=CURRENT_COLOUR, line_width=1.5)
 
-        self.fig_energy = _figure("energy", "Energies (Fig 11)", "energy [J]", 240, x)
-        self.fig_energy.line("time", "vibration_energy_j", source=self.pinned_source, color=PINNED_COLOUR,
-                             line_dash="dashed", legend_label="pinned: W_k + W_e")
-        self.fig_energy.line("time", "brake_dissipated_j", source=self.pinned_source, color=PINNED_COLOUR,
-                             line_dash="dotdash", legend_label="pinned: brake dissipated")
-        self.fig_energy.line("time", "vibration_energy_j", source=self.current, color=CURRENT_COLOUR, line_width=1.5,
-                             legend_label="W_k + W_e (sensors)")
-        self.fig_energy.line("time", "brake_dissipated_j", source=self.current, color="#2ca02c", line_width=1.5,
-                             legend_label="brake dissipated")
-        _legend(self.fig_energy)
-        self.fig_energy.legend.location = "center_right"
+        fig = self.fig_energy = _figure("energy", "Energies (Fig 11)", "energy [J]", 240, x)
+        fig.line("time", "vibration_energy_j", source=self.pinned_source, **pinned)
+        fig.line("time", "brake_dissipated_j", source=self.pinned_source, **dict(pinned, line_dash="dotdash"))
+        fig.line("time", "vibration_energy_j", source=self.current, color=CURRENT_COLOUR, line_width=1.5)
+        fig.line("time", "brake_dissipated_j", source=self.current, color=SECOND_COLOUR, line_width=1.5)
+        for f in (self.fig_angle, self.fig_brake):
+            f.xaxis.visible = False
+        self.keys = {
+            "angle": _key([("line", CURRENT_COLOUR, "", "angle θ"), ("line", TARGET_COLOUR, "4 3", "target θd"),
+                           ("box", SECTION_COLOUR, "", "dissipation section θd − θα … θd"),
+                           ("line", PINNED_COLOUR, "6 3", "pinned run")]),
+            "brake": _key([("line", CURRENT_COLOUR, "", "torque on the arm (signed)"),
+                           ("line", SECOND_COLOUR, "2 2", "commanded τm"),
+                           ("line", COMMAND_COLOUR, "", "command [V], right axis"),
+                           ("line", PINNED_COLOUR, "6 3", "pinned: torque on the arm")]),
+            "energy": _key([("line", CURRENT_COLOUR, "", "W_k + W_e (eqs 1–10, from the sensors)"),
+                            ("line", SECOND_COLOUR, "", "energy dissipated by the brake"),
+                            ("line", PINNED_COLOUR, "6 3", "pinned run")]),
+        }
 
         self.sweep_source = ColumnDataSource({"theta_alpha_deg": [], "jv": [], "je": []}, name="pamarm-sweep")
-        fig = _figure("sweep", "θα sweep (Fig 9)", "J_v [rad]", 300)
+        fig = self.fig_sweep = _figure("sweep", "θα sweep (Fig 9)", "J_v [rad]", 300)
+        fig.sizing_mode, fig.width = "fixed", 430
+        fig.x_range, fig.y_range = Range1d(0, 50), Range1d(0, 1)
         fig.xaxis.axis_label = "dissipation section θα [deg]"
         fig.extra_y_ranges = {"je": Range1d(0, 1)}
         fig.add_layout(LinearAxis(y_range_name="je", axis_label="J_e [rad s]"), "right")
@@ -288,17 +325,10 @@ class Explorer:
         self.sweep_marker = Span(location=0, dimension="height", line_color=TARGET_COLOUR, line_dash="dashed",
                                  visible=False)
         fig.add_layout(self.sweep_marker)
-        _legend(fig)
         fig.legend.location = "top_right"
-        self.fig_sweep = fig
+        fig.legend.label_text_font_size = "11px"
+        fig.legend.background_fill_alpha = 0.7
         self.sweep_rig = None
-        self._pinned_items = [item for f in (self.fig_angle, self.fig_brake, self.fig_energy)
-                              for item in f.legend[0].items if item.label.value.startswith("pinned")]
-        self._show_pinned_legend(False)
-
-    def _show_pinned_legend(self, on: bool) -> None:
-        for item in self._pinned_items:
-            item.visible = on
 
     # the run -----------------------------------------------------------------------------------
     def request_update(self) -> None:
@@ -343,6 +373,7 @@ class Explorer:
             self.metrics.text = self._metrics_html()
             for w in (self.download_config, self.download_csv, self.pin):
                 _set(w, disabled=result is None)
+            self._fit_ranges()
             self._mark_sweep()
 
     @staticmethod
@@ -355,6 +386,20 @@ class Explorer:
             source.data.update(cols)
         else:
             source.data = cols
+
+    def _fit_ranges(self) -> None:
+        """The figures' ranges from what they draw (current and pinned runs, target, section)."""
+        cur, pin = self.current.data, self.pinned_source.data
+        t = [*cur["time"][-1:], *pin["time"][-1:]]
+        _set(self.fig_angle.x_range, start=0.0, end=float(max(t)) if t else 1.0)
+        _set(self.fig_angle.y_range, **dict(zip(("start", "end"), _span(
+            cur["theta_deg"], pin["theta_deg"], self.target_line.data["theta_deg"], self.marks.data["bottom"],
+            self.pinned_target_line.data["theta_deg"]))))
+        _set(self.fig_brake.y_range, **dict(zip(("start", "end"), _span(
+            cur["brake_torque_cmd_nm"], cur["brake_torque_nm"], pin["brake_torque_nm"]))))
+        _set(self.fig_energy.y_range, **dict(zip(("start", "end"), _span(
+            cur["vibration_energy_j"], cur["brake_dissipated_j"], pin["vibration_energy_j"],
+            pin["brake_dissipated_j"]))))
 
     def _uses_section(self, law: str) -> bool:
         return "theta_alpha" in {c.name for c in self.model.free[law]}
@@ -434,7 +479,7 @@ class Explorer:
             self.pinned_source.data = _run_columns(self.result)
             target = self.rig.task.target * RAD_TO_DEG
             self.pinned_target_line.data = {"time": [0.0, self.rig.sim.duration], "theta_deg": [target, target]}
-            self._show_pinned_legend(True)
+            self._fit_ranges()
             self.unpin.disabled = False
             self.metrics.text = self._metrics_html()
 
@@ -443,7 +488,7 @@ class Explorer:
         with pn.io.hold():
             self.pinned_source.data = dict(_EMPTY)
             self.pinned_target_line.data = {"time": [], "theta_deg": []}
-            self._show_pinned_legend(False)
+            self._fit_ranges()
             self.unpin.disabled = True
             self.metrics.text = self._metrics_html()
 
@@ -509,6 +554,9 @@ class Explorer:
             finite = je[np.isfinite(je)]
             if finite.size:
                 self.fig_sweep.extra_y_ranges["je"].update(start=0.0, end=float(finite.max()) * 1.1)
+            lo, hi = _span(jv[np.isfinite(jv)], pad=0.1)
+            self.fig_sweep.y_range.update(start=min(lo, 0.0), end=hi)
+            self.fig_sweep.x_range.update(start=-1.0, end=float(sweep.angles_deg.max()) + 1.0)
             self.sweep_button.disabled = False
             self.sweep_progress.value = 100
             failed = sum(1 for c in sweep.cases if not c.ok)
@@ -535,24 +583,22 @@ class Explorer:
         if doc is not None:
             doc.js_on_event("connection_lost", CustomJS(args={"msg": DISCONNECTED}, code=_DISCONNECT_JS))
         side = pn.Column(pn.pane.Bokeh(self.metrics), pn.Row(self.pin, self.unpin), pn.pane.HTML("<b>Download</b>"),
-                         pn.Row(self.download_config, self.download_csv), width=440)
-        sweep = pn.Column(pn.Row(self.sweep_button, self.sweep_progress,
-                                 pn.pane.Bokeh(self.sweep_status, sizing_mode="stretch_width"), sizing_mode="stretch_width"),
-                          pn.pane.Bokeh(self.fig_sweep, sizing_mode="stretch_width"),
-                          sizing_mode="stretch_width")
+                         pn.Row(self.download_config, self.download_csv),
+                         pn.Row(self.sweep_button, self.sweep_progress),
+                         pn.pane.Bokeh(self.sweep_status, width=430),
+                         pn.pane.Bokeh(self.fig_sweep, width=430), width=440)
+        grid = gridplot([[self.keys["angle"]], [self.fig_angle], [self.keys["brake"]], [self.fig_brake],
+                         [self.keys["energy"]], [self.fig_energy]], merge_tools=True, toolbar_location="right",
+                        sizing_mode="stretch_width")
         main = pn.Column(
             pn.pane.Bokeh(self.message, sizing_mode="stretch_width"),
-            pn.Row(pn.pane.Bokeh(self.fig_angle, sizing_mode="stretch_width"), side,
-                   sizing_mode="stretch_width"),
-            pn.Row(pn.pane.Bokeh(self.fig_brake, sizing_mode="stretch_width"),
-                   pn.pane.Bokeh(self.fig_energy, sizing_mode="stretch_width"),
-                   sizing_mode="stretch_width"),
-            sweep,
+            pn.Row(pn.pane.Bokeh(grid, sizing_mode="stretch_width"), side, sizing_mode="stretch_width"),
             sizing_mode="stretch_width",
         )
         source = self.model.rig_path or "the built-in rig tomori2013"
         return pn.template.BootstrapTemplate(
             title="pamarm explore", header_background="#2f4f6f", sidebar_width=360,
+            busy_indicator=None,  # it would send two more messages for every change
             sidebar=[pn.pane.HTML(f"<small>rig: {html.escape(str(source))}</small>"), self.controls],
             main=[main],
         )
