@@ -151,7 +151,7 @@ def test_sweep_on_demand(page):
     shown = page.page.evaluate("() => window.sweepTexts")
     steps = [t for t in shown if "cases (theta_alpha" in t]
     assert len(steps) >= 5 and "51/51" in steps[-1]  # progress reached the page as the sweep ran
-    assert page.page.locator("progress.pamarm-sweep-progress").get_attribute("value") == "100"
+    assert not page.page.locator("progress.pamarm-sweep-progress").is_visible()  # shown while it ran
     angles = page.column("pamarm-sweep", "theta_alpha_deg")
     jv, je = page.column("pamarm-sweep", "jv"), page.column("pamarm-sweep", "je")
     assert angles == [float(a) for a in range(51)]

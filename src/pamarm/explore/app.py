@@ -92,6 +92,11 @@ def _set(model, **props) -> None:
         (model.param.update if hasattr(model, "param") else model.update)(**changed)
 
 
+def _set_range(r: Range1d, start: float, end: float) -> None:
+    """Show ``start`` to ``end``, and make it what the reset tool returns to."""
+    _set(r, start=start, end=end, reset_start=start, reset_end=end)
+
+
 def _set_data(source: ColumnDataSource, data: dict) -> None:
     if {k: list(v) for k, v in source.data.items()} != {k: list(v) for k, v in data.items()}:
         source.data = data
@@ -390,16 +395,29 @@ class Explorer:
     def _fit_ranges(self) -> None:
         """The figures' ranges from what they draw (current and pinned runs, target, section)."""
         cur, pin = self.current.data, self.pinned_source.data
-        t = [*cur["time"][-1:], *pin["time"][-1:]]
-        _set(self.fig_angle.x_range, start=0.0, end=float(max(t)) if t else 1.0)
-        _set(self.fig_angle.y_range, **dict(zip(("start", "end"), _span(
-            cur["theta_deg"], pin["theta_deg"], self.target_line.data["theta_deg"], self.marks.data["bottom"],
-            self.pinned_target_line.data["theta_deg"]))))
-        _set(self.fig_brake.y_range, **dict(zip(("start", "end"), _span(
-            cur["brake_torque_cmd_nm"], cur["brake_torque_nm"], pin["brake_torque_nm"]))))
-        _set(self.fig_energy.y_range, **dict(zip(("start", "end"), _span(
-            cur["vibration_energy_j"], cur["brake_dissipated_j"], pin["vibration_energy_j"],
-            pin["brake_dissipated_j"]))))
+        end = self._time_window()
+        _set_range(self.fig_angle.x_range, 0.0, end)
+        duration = max([*cur["time"][-1:], *pin["time"][-1:], 0.0])
+        _set(self.fig_angle.title, text="Joint angle" if end >= duration else
+             f"Joint angle: the first {end:.2g} s of {duration:g} s (zoom out or pan for the rest)")
+        _set_range(self.fig_angle.y_range, *_span(cur["theta_deg"], pin["theta_deg"], self.target_line.data["theta_deg"],
+                                                  self.marks.data["bottom"], self.pinned_target_line.data["theta_deg"]))
+        _set_range(self.fig_brake.y_range, *_span(cur["brake_torque_cmd_nm"], cur["brake_torque_nm"],
+                                                  pin["brake_torque_nm"]))
+        _set_range(self.fig_energy.y_range, *_span(cur["vibration_energy_j"], cur["brake_dissipated_j"],
+                                                   pin["vibration_energy_j"], pin["brake_dissipated_j"]))
+
+    def _time_window(self) -> float:
+        """The time shown: four times the longer settling time of the drawn runs (at least 1 s),
+        so the transient fills the figures; the whole run if one never settles."""
+        runs = [r for r in (self.result, self.pinned[1] if self.pinned else None) if r is not None]
+        if not runs:
+            return 1.0
+        duration = max(float(r["time"][-1]) for r in runs)
+        settling = [r.metrics.get("settling_time_s", math.nan) for r in runs]
+        if not all(math.isfinite(v) for v in settling):
+            return duration
+        return min(duration, max(1.0, 4.0 * max(settling)))
 
     def _uses_section(self, law: str) -> bool:
         return "theta_alpha" in {c.name for c in self.model.free[law]}
@@ -433,8 +451,9 @@ class Explorer:
             rows.append(row + "</tr>")
         status = ("" if cur is None else f"<small>law {html.escape(cur['law'])}, status "
                   f"<span data-status='{html.escape(cur['status'])}'>{html.escape(cur['status'])}</span></small>")
+        own = " (the rig's own values)" if self.pinned is not None and self.pinned[0] == "pamarm simulate" else ""
         pinned_label = ("" if self.pinned is None else
-                        f"<br><small class='pinned'>pinned: <code>{html.escape(self.pinned[0])}</code></small>")
+                        f"<br><small class='pinned'>pinned: <code>{html.escape(self.pinned[0])}</code>{own}</small>")
         command = (f"<div class='command'><small>run {self.runs}, the same as</small><br>"
                    f"<code data-run='{self.runs}'>{html.escape(self.model.command_text(self.settings))}</code></div>")
         return f"{_TABLE_CSS}<table data-run='{self.runs}' data-compute-ms='{self.compute_ms:.2f}'>{''.join(rows)}</table>{status}{command}{pinned_label}"
@@ -553,12 +572,13 @@ class Explorer:
                                       "je": np.where(ok, je, np.nan)}
             finite = je[np.isfinite(je)]
             if finite.size:
-                self.fig_sweep.extra_y_ranges["je"].update(start=0.0, end=float(finite.max()) * 1.1)
+                _set_range(self.fig_sweep.extra_y_ranges["je"], 0.0, float(finite.max()) * 1.1)
             lo, hi = _span(jv[np.isfinite(jv)], pad=0.1)
-            self.fig_sweep.y_range.update(start=min(lo, 0.0), end=hi)
-            self.fig_sweep.x_range.update(start=-1.0, end=float(sweep.angles_deg.max()) + 1.0)
+            _set_range(self.fig_sweep.y_range, min(lo, 0.0), hi)
+            _set_range(self.fig_sweep.x_range, -1.0, float(sweep.angles_deg.max()) + 1.0)
             self.sweep_button.disabled = False
             self.sweep_progress.value = 100
+            self.sweep_progress.visible = False
             failed = sum(1 for c in sweep.cases if not c.ok)
             self.sweep_status.text = (f"<small data-cases='{len(sweep.cases)}'>{len(sweep.cases)} cases in "
                                         f"{sweep.seconds:.2f} s{f', {failed} failed' if failed else ''}; "
