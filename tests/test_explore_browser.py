@@ -87,23 +87,33 @@ def test_theta_alpha_slider_updates_plot_and_metrics_equal_cli(page):
 
 
 def test_pin_draws_both_runs(page, tmp_path):
-    """Pin the rig's run, move theta_alpha to 20 deg: both curves are drawn (pixels of both
-    colours in the angle plot), and the table shows both runs' metrics."""
+    """Pin the run without brake control, switch the paper's law back on: both curves are drawn
+    (pixels of both colours in the angle plot), and the table shows both runs' metrics, each equal
+    to the CLI's."""
     angle = ".pamarm-figure-angle"
-    grey, blue = H.hex_rgb(PINNED_COLOUR), H.hex_rgb(CURRENT_COLOUR)
+    purple, blue = H.hex_rgb(PINNED_COLOUR), H.hex_rgb(CURRENT_COLOUR)
+    law = page.page.locator(".pamarm-law select")
+    law.select_option("none")
+    page.wait_for_command("pamarm simulate --controller none")
+    page.page.wait_for_timeout(300)
     png = page.screenshot(None, angle)
-    assert H.count_colour(png, grey) < 40 < H.count_colour(png, blue)  # before: only the current run
+    assert H.count_colour(png, purple) < 20 < 300 < H.count_colour(png, blue)  # before: the current run only
     page.click("pin")
     page.page.wait_for_selector("td[data-pinned]")
-    page.press("theta_alpha", "ArrowLeft", times=20)
-    page.wait_for_command("pamarm simulate --theta-alpha 20")
+    law.select_option("energy")
+    page.wait_for_command("pamarm simulate")
     page.page.wait_for_timeout(300)  # the frame after the data arrived
     png = page.screenshot(tmp_path / "pinned.png", angle)
-    assert H.count_colour(png, grey) > 200 and H.count_colour(png, blue) > 200
-    assert_metrics_equal(page.metrics("pinned"), simulate_json())
-    assert_metrics_equal(page.metrics(), simulate_json("--theta-alpha", "20"))
+    assert H.count_colour(png, purple) > 150 and H.count_colour(png, blue) > 300
+    assert_metrics_equal(page.metrics("pinned"), simulate_json("--controller", "none"))
+    assert_metrics_equal(page.metrics(), simulate_json())
     pinned, current = page.column("pamarm-pinned", "theta_deg"), page.column("pamarm-current", "theta_deg")
     assert len(pinned) == len(current) == 6001 and pinned != current
+    page.click("unpin")
+    page.wait_for_run(page.run())
+    page.page.wait_for_function("() => Bokeh.documents[0].get_model_by_name('pamarm-pinned').data.theta_deg.length == 0")
+    page.page.wait_for_timeout(300)
+    assert H.count_colour(page.screenshot(None, angle), purple) < 20
 
 
 def test_infeasible_stiffness_shows_the_cli_message(page):

@@ -274,9 +274,10 @@ class Explorer:
         x = fig.x_range
         fig.quad(left="left", right="right", bottom="bottom", top="top", source=self.marks, fill_color=SECTION_COLOUR,
                  fill_alpha=0.13, line_alpha=0)
+        # the references under the runs, the current run on top
+        fig.line("time", "theta_deg", source=self.target_line, color=TARGET_COLOUR, line_dash="dashed", line_width=1.5)
         fig.line("time", "theta_deg", source=self.pinned_target_line, color=PINNED_COLOUR, line_dash="dotted")
         fig.line("time", "theta_deg", source=self.pinned_source, name="pamarm-pinned-angle", **pinned)
-        fig.line("time", "theta_deg", source=self.target_line, color=TARGET_COLOUR, line_dash="dashed", line_width=1.5)
         current_angle = fig.line("time", "theta_deg", source=self.current, color=CURRENT_COLOUR, line_width=2,
                                  name="pamarm-current-angle")
         fig.add_tools(HoverTool(tooltips=[("t", "@time{0.000} s"), ("θ", "@theta_deg{0.00}°")], mode="vline",
