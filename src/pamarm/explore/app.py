@@ -14,8 +14,8 @@ import io
 import math
 import re
 import threading
-import typing as t
 import time
+import typing as t
 from functools import partial
 
 import numpy as np
@@ -62,7 +62,6 @@ if (!document.getElementById('pamarm-disconnected')) {
   d.style.cssText = 'position:fixed;top:0;left:0;right:0;z-index:10000;padding:12px 16px;' +
     'background:#b00020;color:white;font:600 15px sans-serif;text-align:center';
   document.body.appendChild(d);
-  document.body.style.filter = 'none';
 }
 """
 
@@ -539,16 +538,21 @@ class Explorer:
         self.sweep_progress.visible = True
         self.sweep_status.text = "<small>sweep: starting</small>"
 
-        def progress(text: str) -> None:
-            doc.add_next_tick_callback(partial(self._sweep_progress, text))
+        def on_page(callback, *args) -> None:
+            """Run ``callback`` on the session's event loop (the only thread that may change the
+            page); nothing to do if the page has been closed meanwhile."""
+            try:
+                doc.add_next_tick_callback(partial(callback, *args))
+            except Exception:  # noqa: BLE001 (a closed session refuses callbacks)
+                pass
 
         def work() -> None:
             try:
-                sweep = run_sweep(rig, PAPER_SWEEP_DEG, progress=progress)
+                sweep = run_sweep(rig, PAPER_SWEEP_DEG, progress=partial(on_page, self._sweep_progress))
             except PamarmError as exc:
-                doc.add_next_tick_callback(partial(self._sweep_failed, error_line(exc)))
+                on_page(self._sweep_failed, error_line(exc))
                 return
-            doc.add_next_tick_callback(partial(self._sweep_done, rig, sweep))
+            on_page(self._sweep_done, rig, sweep)
 
         self._sweep_thread = threading.Thread(target=work, name="pamarm-explore-sweep", daemon=True)
         self._sweep_thread.start()
@@ -565,12 +569,12 @@ class Explorer:
         self.sweep_status.text = f"<small>{html.escape(line)}</small>"
 
     def _sweep_done(self, rig, sweep) -> None:
-        jv, je = sweep.metric("speed_integral_rad"), sweep.metric("difference_area_rad_s")
-        ok = [c.ok for c in sweep.cases]
+        ok = np.array([c.ok for c in sweep.cases])  # a failed case is a gap in the curves
+        jv = np.where(ok, sweep.metric("speed_integral_rad"), np.nan)
+        je = np.where(ok, sweep.metric("difference_area_rad_s"), np.nan)
         with pn.io.hold():
             self.sweep_rig = rig
-            self.sweep_source.data = {"theta_alpha_deg": sweep.angles_deg, "jv": np.where(ok, jv, np.nan),
-                                      "je": np.where(ok, je, np.nan)}
+            self.sweep_source.data = {"theta_alpha_deg": sweep.angles_deg, "jv": jv, "je": je}
             finite = je[np.isfinite(je)]
             if finite.size:
                 _set_range(self.fig_sweep.extra_y_ranges["je"], 0.0, float(finite.max()) * 1.1)
