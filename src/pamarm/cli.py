@@ -18,7 +18,8 @@ import sys
 from pamarm import __version__
 from pamarm.params import PamarmError
 
-COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator", "muscle")
+COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator", "muscle",
+            "explore")
 #: argparse quotes what was typed (``invalid choice: '...'``): at most this much of a message
 MESSAGE_CHARS = 800
 
@@ -68,6 +69,17 @@ class _Stdout:
 
     def __getattr__(self, name):
         return getattr(self._stream, name)
+
+
+def error_line(exc: BaseException) -> str:
+    """The one line (no newline) the CLI prints on stderr for an error pamarm raised on purpose: bad
+    input, an unknown key, an infeasible task. ``pamarm explore`` shows the same line in the page."""
+    return f"pamarm: error: {exc}"
+
+
+def failure_line(exc: BaseException) -> str:
+    """The one line for a simulation that stopped on a non-finite state or a violated bound."""
+    return f"pamarm: simulation failed: {exc}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -125,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     except _StdoutFailed as exc:
         return _stdout_failed(exc.error, stream)
     except PamarmError as exc:
-        sys.stderr.write(f"pamarm: error: {exc}\n")
+        sys.stderr.write(error_line(exc) + "\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("pamarm: interrupted\n")

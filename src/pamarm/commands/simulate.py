@@ -22,6 +22,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from pamarm import cost
+    from pamarm.cli import failure_line
     from pamarm._files import check_free_space
     from pamarm.io.output import result_folder, summary, write_result_files
     from pamarm.sim.engine import SimulationError, simulate
@@ -39,7 +40,7 @@ def run(args) -> int:
             code = 0
         except SimulationError as exc:
             result = exc.result
-            sys.stderr.write(f"pamarm: simulation failed: {exc}\n")
+            sys.stderr.write(failure_line(exc) + "\n")
             code = 1
         if out is not None:
             write_result_files(result, out, command=command, plot=not args.no_plot)
