@@ -11,7 +11,7 @@ import tomli_w
 
 from pamarm._files import RIG_FILE_LIMIT, read_text_file
 from pamarm._text import printable
-from pamarm.params import ParameterError, PamarmError, Rig, coerce_override, rig_from_dict
+from pamarm.params import SECTIONS, ParameterError, PamarmError, Rig, coerce_override, rig_from_dict
 
 BUILTIN_RIG = "tomori2013"
 
@@ -56,24 +56,75 @@ def read_rig_text(path: str | Path | None) -> tuple[str, str]:
     return text, str(p)
 
 
-def parse_overrides(items: list[str] | None) -> dict[str, dict]:
-    """``["brake.coil_time_constant=0.005", ...]`` to ``{"brake": {"coil_time_constant": 0.005}}``."""
+def parse_overrides(items: list[str] | None, label: str = "--set") -> dict[str, dict]:
+    """``["brake.coil_time_constant=0.005", ...]`` to ``{"brake": {"coil_time_constant": 0.005}}``.
+
+    A key may carry a unit suffix or be a task option's name (:mod:`pamarm._keys`): the value is
+    converted to SI once, here; an SI angle only plausible in degrees is refused."""
+    from pamarm._keys import check_plausible, resolve, to_si
+
     out: dict[str, dict] = {}
     for item in items or []:
         shown = printable(item, 120)
         if not item.isprintable():
-            raise ParameterError(f"--set {shown}: contains a control character (such as a newline); "
+            raise ParameterError(f"{label} {shown}: contains a control character (such as a newline); "
                                  f"expected section.key=value, e.g. sim.dt=5e-5")
         if "=" not in item:
-            raise ParameterError(f"--set {shown}: expected section.key=value, e.g. sim.dt=5e-5")
-        key, text = item.split("=", 1)
-        key, text = key.strip(), text.strip()
+            raise ParameterError(f"{label} {shown}: expected section.key=value, e.g. sim.dt=5e-5")
+        name, text = item.split("=", 1)
+        name, text = name.strip(), text.strip()
         if not text:
-            raise ParameterError(f"--set {shown}: the value is empty")
-        value = coerce_override(key, text)
-        section, name = key.split(".", 1)
-        out.setdefault(section, {})[name] = value
+            raise ParameterError(f"{label} {shown}: the value is empty")
+        if "." not in name and name not in _aliases():
+            raise ParameterError(f"{label} {shown}: expected section.key=value, e.g. brake.coil_time_constant=0.005")
+        key = resolve(name, f"{label} {name}")
+        value = to_si(key, coerce_override(key.key, text))
+        check_plausible(key, value, f"{label} {shown}")
+        section, field_name = key.key.split(".", 1)
+        out.setdefault(section, {})[field_name] = value
     return out
+
+
+def _aliases():
+    from pamarm._keys import ALIASES
+
+    return ALIASES
+
+
+def overrides_from_mapping(mapping, label: str = "overrides") -> dict[str, dict]:
+    """SI overrides given as a mapping, to the nested form of :meth:`Rig.replace`: either nested
+    (``{"brake": {"coil_time_constant": 0.005}}``) or flat with the keys of ``--set``
+    (``{"brake.coil_time_constant": 0.005, "controller.dissipation_section_deg": 20}``)."""
+    from pamarm._keys import resolve
+
+    if mapping is None:
+        return {}
+    if not hasattr(mapping, "items"):
+        raise ParameterError(f"{label}: expected a mapping of rig keys to values, e.g. "
+                             f"{{'brake.coil_time_constant': 0.005}}, got {type(mapping).__name__}")
+    out: dict[str, dict] = {}
+    for name, value in mapping.items():
+        if not isinstance(name, str):
+            raise ParameterError(f"{label}: keys must be strings such as 'brake.coil_time_constant', got {name!r}")
+        if isinstance(value, dict) and "." not in name:  # nested: a section's table
+            for k, v in value.items():
+                key = resolve(f"{name}.{k}", f"{label}[{name!r}][{k!r}]")
+                out.setdefault(name, {})[key.key.split(".", 1)[1]] = _checked(key, v, label)
+            continue
+        key = resolve(name, f"{label}[{name!r}]")
+        section, field_name = key.key.split(".", 1)
+        out.setdefault(section, {})[field_name] = _checked(key, value, label)
+    return out
+
+
+def _checked(key, value, label):
+    from pamarm._keys import check_plausible, to_si
+
+    if isinstance(value, tuple):
+        value = list(value)
+    value = to_si(key, value)
+    check_plausible(key, value, f"{label}[{key.name!r}]")
+    return value
 
 
 def _read_force_map(data: dict, source: str, base: Path | None) -> None:
@@ -117,16 +168,38 @@ def load_rig(path: str | Path | None = None, overrides: list[str] | dict | None 
     text, source = read_rig_text(path)
     rig = rig_from_toml(text, source, Path(source).parent)
     if overrides:
-        changes = parse_overrides(overrides) if isinstance(overrides, list) else overrides
+        changes = parse_overrides(overrides) if isinstance(overrides, list) else overrides_from_mapping(overrides)
         rig = rig.replace(**changes)
     return rig
 
 
 def rig_to_toml(rig: Rig) -> str:
-    """The full resolved parameters as TOML, loadable again with :func:`load_rig`."""
-    return tomli_w.dumps(rig.to_dict())
+    """The full resolved parameters as TOML, loadable again with :func:`load_rig`, with each key's
+    unit and meaning as a comment (angles also in degrees), as in the shipped rig files."""
+    import dataclasses
+    import math
+
+    data = rig.to_dict()
+    lines = ["# A pamarm rig: every parameter in SI units (angles in rad). `pamarm params` lists each one's",
+             "# unit, allowed range and meaning; the shipped rigs' README files give the source of every number."]
+    for section, cls in SECTIONS.items():
+        table = data[section]
+        meta = {f.name: f.metadata for f in dataclasses.fields(cls)}
+        lines += ["", f"[{section}]"]
+        rows = [(f"{name} = {tomli_w.dumps({name: value}).split(' = ', 1)[1].strip()}", name, value)
+                for name, value in table.items()]
+        width = max((len(r[0]) for r in rows if len(r[0]) <= 48), default=0)
+        for text, name, value in rows:
+            m = meta[name]
+            unit = m.get("unit", "")
+            note = unit
+            if unit == "rad" and isinstance(value, (int, float)) and not isinstance(value, bool):
+                note = f"rad = {value * 180.0 / math.pi:.6g} deg"
+            comment = f"{note}: {m['doc']}" if note else m["doc"]
+            lines.append(f"{text.ljust(width)}  # {comment}" if len(text) <= 48 else f"{text}  # {comment}")
+    return "\n".join(lines) + "\n"
 
 
 def rig_hash(rig: Rig) -> str:
-    """SHA-256 of the canonical TOML of a rig (provenance)."""
-    return hashlib.sha256(rig_to_toml(rig).encode()).hexdigest()
+    """SHA-256 of the canonical TOML of a rig's values (provenance; comments are not part of it)."""
+    return hashlib.sha256(tomli_w.dumps(rig.to_dict()).encode()).hexdigest()

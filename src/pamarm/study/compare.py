@@ -283,8 +283,12 @@ class Comparison:
 
 
 def compare(rig: Rig, scenarios: list[Scenario] | None = None, laws: list[str] | None = None, *, sweep: bool = True,
-            progress: Callable[[int, int], None] | None = None) -> Comparison:
-    """Run every law (every setting of its sweep) on every scenario; aggregate the normalised metrics."""
+            progress: Callable[[int, int], None] | None = None, workers: int | None = None,
+            executor: str = "processes") -> Comparison:
+    """Run every law (every setting of its sweep) on every scenario; aggregate the normalised metrics.
+
+    The runs go to ``workers`` local workers (default: all usable cores) of ``executor``
+    (:func:`pamarm.study.parallel.map_runs`); the result does not depend on either."""
     scenarios = default_scenarios(rig) if scenarios is None else scenarios
     laws = [law for law in LAW_IDS if law != "none"] if laws is None else [law for law in laws if law != "none"]
     for law in laws:
@@ -295,20 +299,17 @@ def compare(rig: Rig, scenarios: list[Scenario] | None = None, laws: list[str] |
     base = baselines(rig, scenarios)
     duration = rig.sim.duration
     plan = [(law, s) for law in laws for s in law_settings(rig, law, sweep)]
-    total = len(plan) * len(base.scenarios)
-    done = 0
     runs = []
     for sc in base.scenarios:
         off = base.off[sc.name]
         runs.append(_row(sc, "none", {}, off, off, duration))
-    for law, setting in plan:
-        for sc in base.scenarios:
-            r = with_setting(base.rigs[sc.name], law, setting)
-            raw = run_case(r, law)
-            runs.append(_row(sc, law, setting, raw, base.off[sc.name], duration))
-            done += 1
-            if progress is not None:
-                progress(done, total)
+    from pamarm.study.parallel import map_runs
+
+    cases = [(sc, law, setting) for law, setting in plan for sc in base.scenarios]
+    raws = map_runs(_run_task, [(with_setting(base.rigs[sc.name], law, setting), law) for sc, law, setting in cases],
+                    workers=workers, executor=executor, progress=progress)
+    for (sc, law, setting), raw in zip(cases, raws):
+        runs.append(_row(sc, law, setting, raw, base.off[sc.name], duration))
     summary = aggregate(runs, base.scenarios)
     reference_setting = {fp.key: getattr(rig.controller, fp.key) for fp in FREE_PARAMETERS[PAPER_LAW][:1]}
     reference = next(s for s in summary if s["law"] == PAPER_LAW and s["setting"] == reference_setting)
@@ -322,6 +323,11 @@ def compare(rig: Rig, scenarios: list[Scenario] | None = None, laws: list[str] |
         if cur is None or s["score"] < cur["score"]:
             best[s["law"]] = s
     return Comparison(runs, summary, best, reference, base.skipped, base.scenarios, laws, duration)
+
+
+def _run_task(task: tuple) -> dict:
+    rig, law = task
+    return run_case(rig, law)
 
 
 def _row(sc: Scenario, law: str, setting: dict, raw: dict, off: dict, duration: float) -> dict:

@@ -575,6 +575,23 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="pamarm-parent-watch", daemon=True).start()
 
 
+def executor_pool(workers: int, executor: str = "processes"):
+    """The local executor of sweeps (and of compare and tune, :mod:`pamarm.study.parallel`):
+    ``workers`` forked processes that exit with this one and leave Ctrl-C to it, or threads
+    around the GIL-free kernel."""
+    import concurrent.futures as cf
+
+    if executor not in EXECUTORS:
+        raise ParameterError(f"--executor {excerpt(executor)} is not one of {', '.join(EXECUTORS)}")
+    if executor == "threads":
+        return cf.ThreadPoolExecutor(max_workers=workers)
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                  initargs=(os.getpid(),))
+
+
 def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[dict]:
     if workers <= 1 or len(tasks) <= 1:
         for t in tasks:
@@ -582,14 +599,7 @@ def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[d
         return
     import concurrent.futures as cf
 
-    if executor == "threads":
-        pool = cf.ThreadPoolExecutor(max_workers=workers)
-    else:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                      initargs=(os.getpid(),))
+    pool = executor_pool(workers, executor)
     from concurrent.futures.process import BrokenProcessPool
 
     try:

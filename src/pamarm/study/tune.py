@@ -66,28 +66,68 @@ class TuneResult:
 class _Evaluator:
     """Scenario objectives of one law at parameter values (memoised)."""
 
-    def __init__(self, base: C.Baselines, law: str, fp: C.FreeParameter, weights, duration, progress, total):
+    def __init__(self, base: C.Baselines, law: str, fp: C.FreeParameter, weights, duration, progress, total,
+                 workers: int | None = 1, executor: str = "processes"):
         self.base, self.law, self.fp, self.w, self.duration = base, law, fp, weights, duration
         self.cache: dict[tuple[str, float], float] = {}
         self.progress, self.total, self.count = progress, total, 0
+        self.workers, self.executor = workers, executor
 
     def scenario(self, sc: C.Scenario, value: float) -> float:
         key = (sc.name, float(value))
         if key in self.cache:
             return self.cache[key]
-        r = C.with_setting(self.base.rigs[sc.name], self.law, {self.fp.key: float(value)})
-        raw = C.run_case(r, self.law)
-        n = C.normalise(raw, self.base.off[sc.name], self.duration)
-        v = self.w[0] * n["jv_ratio"] + self.w[1] * n["je_ratio"] + self.w[2] * n["settling_ratio"]
+        v = _objective(self.task(sc.name, value))
         self.cache[key] = v
         self.count += 1
         if self.progress is not None:
             self.progress(self.count, max(self.total, self.count))
         return v
 
+    def prefetch(self, pairs) -> None:
+        """Compute the objectives of the (scenario, value) pairs not yet known, on all cores."""
+        from pamarm.study.parallel import map_runs
+
+        todo = list(dict.fromkeys((sc.name, float(v)) for sc, v in pairs if (sc.name, float(v)) not in self.cache))
+        if not todo:
+            return
+        first = self.count
+
+        def report(done, _total):
+            if self.progress is not None:
+                self.progress(first + done, max(self.total, first + done))
+
+        values = map_runs(_objective, [self.task(name, v) for name, v in todo], workers=self.workers,
+                          executor=self.executor, progress=report)
+        self.cache.update(zip(todo, values))
+        self.count += len(todo)
+
+    def task(self, name: str, value: float) -> tuple:
+        return (self.base.rigs[name], self.law, self.fp.key, float(value), self.base.off[name], self.duration, self.w)
+
     def mean(self, value: float) -> float:
+        self.prefetch((sc, value) for sc in self.base.scenarios)
         vals = [self.scenario(sc, value) for sc in self.base.scenarios]
         return float(np.mean(vals)) if all(math.isfinite(v) for v in vals) else math.inf
+
+
+def _objective(task: tuple) -> float:
+    """The scenario objective of one run (a module-level function: it runs in worker processes)."""
+    rig, law, key, value, off, duration, w = task
+    raw = C.run_case(C.with_setting(rig, law, {key: value}), law)
+    n = C.normalise(raw, off, duration)
+    return w[0] * n["jv_ratio"] + w[1] * n["je_ratio"] + w[2] * n["settling_ratio"]
+
+
+def _refine_scenario(task: tuple) -> tuple:
+    """One scenario's own optimum (in a worker): its Brent search, with the objectives already
+    known for it; returns (x, f(x), the objectives it computed)."""
+    base, law, fp, weights, duration, cache, grid, row, xatol = task
+    sc = base.scenarios[0]
+    ev = _Evaluator(base, law, fp, weights, duration, None, 0)
+    ev.cache.update(cache)
+    x, fx = _refine(lambda v: ev.scenario(sc, v), grid, row, fp, xatol)
+    return x, fx, {k: v for k, v in ev.cache.items() if k not in cache}
 
 
 def _refine(f: Callable[[float], float], grid: np.ndarray, values: np.ndarray, fp: C.FreeParameter,
@@ -117,9 +157,13 @@ def _refine(f: Callable[[float], float], grid: np.ndarray, values: np.ndarray, f
 def tune(rig: Rig, scenarios: list[C.Scenario] | None = None, law: str = "energy", parameter: str | None = None, *,
          weights: tuple[float, float, float] = (1.0, 1.0, 0.0), points: int = 17, lower: float | None = None,
          upper: float | None = None, per_scenario: bool = True,
-         progress: Callable[[int, int], None] | None = None) -> TuneResult:
+         progress: Callable[[int, int], None] | None = None, workers: int | None = None,
+         executor: str = "processes") -> TuneResult:
     """Optimise ``parameter`` (default: the law's first free parameter) of ``law`` for the mean
-    objective over ``scenarios`` (default: :func:`pamarm.study.compare.default_scenarios`)."""
+    objective over ``scenarios`` (default: :func:`pamarm.study.compare.default_scenarios`).
+
+    The runs go to ``workers`` local workers (default: all usable cores) of ``executor``
+    (:func:`pamarm.study.parallel.map_runs`); the result does not depend on either."""
     params = C.FREE_PARAMETERS.get(law)
     if law not in C.FREE_PARAMETERS or not params:
         tunable = [k for k, v in C.FREE_PARAMETERS.items() if v]
@@ -146,15 +190,35 @@ def tune(rig: Rig, scenarios: list[C.Scenario] | None = None, law: str = "energy
     base = C.baselines(rig, scenarios)
     grid = np.geomspace(lo, hi, points) if fp.log else np.linspace(lo, hi, points)
     n = len(base.scenarios)
-    ev = _Evaluator(base, law, fp, weights, rig.sim.duration, progress, total=points * n + 20 * n * (2 if per_scenario else 1))
+    ev = _Evaluator(base, law, fp, weights, rig.sim.duration, progress, total=points * n + 20 * n * (2 if per_scenario else 1),
+                    workers=workers, executor=executor)
+    ev.prefetch((sc, x) for sc in base.scenarios for x in grid)
     landscape = np.array([[ev.scenario(sc, x) for x in grid] for sc in base.scenarios])
     set_obj = np.where(np.all(np.isfinite(landscape), axis=0), np.mean(landscape, axis=0), np.inf)
     xatol = 1e-3 if not fp.log else 1e-3  # in the searched coordinate (SI or log SI)
     optimum, optimum_f = _refine(ev.mean, grid, set_obj, fp, xatol)
     opt_s, obj_s, regret = [], [], []
+    own = {}
+    if per_scenario:  # each scenario's search is independent: one task each, on all cores
+        from pamarm.study.parallel import map_runs
+
+        tasks = [(C.Baselines(rigs={sc.name: base.rigs[sc.name]}, off={sc.name: base.off[sc.name]}, scenarios=[sc]),
+                  law, fp, weights, rig.sim.duration, {k: v for k, v in ev.cache.items() if k[0] == sc.name}, grid,
+                  landscape[k], xatol) for k, sc in enumerate(base.scenarios)]
+        before = ev.count
+
+        def report(done, _total):
+            if progress is not None:
+                progress(before + done, max(ev.total, before + done))
+
+        for sc, (x, fx, found) in zip(base.scenarios, map_runs(_refine_scenario, tasks, workers=workers,
+                                                               executor=executor, progress=report)):
+            own[sc.name] = (x, fx)
+            ev.cache.update(found)
+            ev.count += len(found)
     for k, sc in enumerate(base.scenarios):
         if per_scenario:
-            x, fx = _refine(lambda v, sc=sc: ev.scenario(sc, v), grid, landscape[k], fp, xatol)
+            x, fx = own[sc.name]
         else:
             i = int(np.nanargmin(landscape[k]))
             x, fx = float(grid[i]), float(landscape[k, i])
