@@ -376,6 +376,22 @@ def check_names_writable(folder: Path, names, label: str) -> None:
             raise OutputError(f"{label}: {name} exists there and is not a file; remove it or choose another folder")
 
 
+def check_no_output(folder: Path, names, label: str, overwrite_label: str = "--overwrite", *,
+                    set_counts: bool = True) -> None:
+    """Refuse to replace an earlier output without ``--overwrite``: a set of pamarm files (its
+    manifest) or any of ``names`` already in ``folder``. Other files are never touched anyway."""
+    existing = [n for n in names if (folder / n).exists()]
+    manifest = read_manifest(folder) if set_counts else None
+    if manifest is not None and manifest.get("files"):
+        command = manifest.get("command")
+        by = f" ({printable(' '.join(command), 80)})" if isinstance(command, list) and command else ""
+        raise OutputError(f"{label}: holds the output of an earlier run{by}; pass {overwrite_label} to replace it, "
+                          f"or choose another folder")
+    if existing:
+        raise OutputError(f"{label}: {existing[0]} exists there; pass {overwrite_label} to replace it, or choose "
+                          f"another folder")
+
+
 class OutputFolder:
     """Write a set of files into ``path`` as a whole (see the module docstring).
 
@@ -390,13 +406,15 @@ class OutputFolder:
     """
 
     def __init__(self, path: str | Path, files, *, label: str | None = None, command: list[str] | None = None,
-                 add: bool = False, stale=()):
+                 add: bool = False, stale=(), overwrite: bool = False, overwrite_label: str = "--overwrite"):
         self.path = Path(path)
         self.files = tuple(files)
         self.label = label or f"--out {printable(str(self.path), 200)}"
         self.command = command
         self.add = add
         self.stale = tuple(stale)
+        self.overwrite = overwrite
+        self.overwrite_label = overwrite_label
         self.stage: Path | None = None
         self._lock: FolderLock | None = None
 
@@ -414,6 +432,9 @@ class OutputFolder:
         self._lock = FolderLock(p, self.label).acquire()
         try:
             recover_folder(p, self.files + self.stale)
+            if not self.overwrite:
+                check_no_output(p, self.files if self.add else self.files + self.stale, self.label,
+                                self.overwrite_label, set_counts=not self.add)
             self.stage = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-", dir=p))
         except BaseException as exc:
             self._lock.release()

@@ -10,9 +10,16 @@ DEG = 180.0 / math.pi
 
 
 def _plt():
+    """pyplot, on the non-interactive Agg backend unless one was chosen (a notebook's inline
+    backend, ``MPLBACKEND``, or pyplot already in use), so that figures show where a user
+    expects them and a command never opens a window."""
+    import os
+    import sys
+
     import matplotlib
 
-    matplotlib.use("Agg")
+    if "matplotlib.pyplot" not in sys.modules and not os.environ.get("MPLBACKEND"):
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

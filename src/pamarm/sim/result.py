@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas
+    from matplotlib.figure import Figure
 
-@dataclass(frozen=True, eq=False)
+
+@dataclass(frozen=True, eq=False, repr=False)
 class SimulationResult:
     """A run: ``data`` is (samples × signals), time-major; ``result["theta"]`` is one signal (SI).
 
@@ -44,3 +48,28 @@ class SimulationResult:
 
     def __len__(self) -> int:
         return self.data.shape[0]
+
+    # views: a table, a figure, a notebook's summary (pamarm._display)
+    def to_pandas(self) -> "pandas.DataFrame":
+        """The signals as a DataFrame with the columns and units of ``timeseries.csv`` (``time_s``,
+        ``theta_deg``, ``p_flexor_kpa``, ...); ``.attrs`` holds the status, law and metrics."""
+        from pamarm._display import result_frame
+
+        return result_frame(self)
+
+    def plot(self, title: str | None = None) -> "Figure":
+        """The standard panels (angle with the target and the dissipation section, pressures,
+        muscle forces, brake, energies) against time; returns the figure."""
+        from pamarm._display import result_figure
+
+        return result_figure(self, title)
+
+    def __repr__(self) -> str:
+        from pamarm._display import result_repr
+
+        return result_repr(self)
+
+    def _repr_html_(self) -> str:
+        from pamarm._display import result_html
+
+        return result_html(self)

@@ -80,11 +80,14 @@ def sensitivity_summary(variants, choice_deg: float = PAPER_CHOICE_DEG) -> str:
 
 def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None, sensitivity: bool = True,
               variants=DEFAULT_VARIANTS, rig_source: str = "built-in rig tomori2013", command: list[str] | None = None,
-              progress: Callable[[str], None] | None = None, angles_deg=PAPER_SWEEP_DEG) -> Reproduction:
+              progress: Callable[[str], None] | None = None, angles_deg=PAPER_SWEEP_DEG, overwrite: bool = False,
+              label: str | None = None, overwrite_label: str = "--overwrite") -> Reproduction:
     """Run the study on ``rig`` and write :data:`FILES` into ``out_dir`` (as a whole; the folder is
-    locked and checked before the study starts)."""
+    locked and checked before the study starts; an earlier output there is replaced only with
+    ``overwrite``)."""
     start = _time.perf_counter()
-    with OutputFolder(out_dir, FILES, command=command) as folder:
+    with OutputFolder(out_dir, FILES, command=command, overwrite=overwrite, label=label,
+                      overwrite_label=overwrite_label) as folder:
         rep = _reproduce(rig, folder, weights=weights, measured=measured, sensitivity=sensitivity, variants=variants,
                          rig_source=rig_source, command=command, progress=progress, angles_deg=angles_deg)
     rep.seconds = _time.perf_counter() - start

@@ -44,8 +44,9 @@ from pamarm.sim import signals as S
 
 MAX_CASES = 10_000_000
 #: Bumped whenever the meaning of a row changes within a version (a sweep started by older code
-#: must not be resumed into a table of the new kind). 2: every case runs the rig's integrator.
-TABLE_REVISION = 2
+#: must not be resumed into a table of the new kind). 2: every case runs the rig's integrator;
+#: 3: the columns carry units.
+TABLE_REVISION = 3
 DESIGNS = ("lhs", "sobol")
 EXECUTORS = ("processes", "threads")
 SCHEMA_KEY = b"pamarm.sweep"
@@ -87,27 +88,38 @@ def _number(key: str, text: str, what: str) -> float:
 
 @dataclass(frozen=True)
 class GridAxis:
-    """One grid dimension: ``key`` takes each of ``values`` (SI)."""
+    """One grid dimension: ``key`` takes each of ``values`` (SI). ``column`` names its column in
+    the table (with its unit: the name as typed, e.g. ``theta_alpha_deg``, or ``task.load_n``) and
+    ``scale`` converts the column's unit to SI (the table shows ``value / scale``)."""
 
     key: str
     values: tuple
+    column: str | None = None
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)
 class SampleRange:
-    """One random dimension: ``key`` uniform in [lo, hi] (SI) under the chosen design."""
+    """One random dimension: ``key`` uniform in [lo, hi] (SI) under the chosen design; ``column``
+    and ``scale`` as for :class:`GridAxis`."""
 
     key: str
     lo: float
     hi: float
+    column: str | None = None
+    scale: float = 1.0
 
 
 def parse_param(text: str) -> GridAxis:
     """``KEY=START:STOP:STEP`` (STOP included when the steps reach it) or ``KEY=v1,v2,...``."""
+    from pamarm._keys import check_plausible, resolve
+
     shown = printable(text, 120)
     if "=" not in text:
         raise ParameterError(f"--param {shown}: expected KEY=START:STOP:STEP or KEY=v1,v2,...")
-    key, spec = (s.strip() for s in text.split("=", 1))
+    name, spec = (s.strip() for s in text.split("=", 1))
+    typed = resolve(name, f"--param {name}")
+    key = typed.key
     meta = _field_meta(key)
     if not spec:
         raise ParameterError(f"--param {shown}: no values")
@@ -147,8 +159,11 @@ def parse_param(text: str) -> GridAxis:
                 if not float(v).is_integer():
                     raise ParameterError(f"--param {key}={printable(r, 60)}: expected an integer")
                 v = int(v)
+            elif typed.scale != 1.0:
+                v = v * typed.scale
             values.append(v)
-    return GridAxis(key, tuple(values))
+    check_plausible(typed, list(values), f"--param {shown}")
+    return GridAxis(key, tuple(values), typed.column(), typed.scale)
 
 
 def _is_int(text: str) -> bool:
@@ -161,10 +176,14 @@ def _is_int(text: str) -> bool:
 
 def parse_sample(text: str) -> SampleRange:
     """``KEY=LO:HI`` for a numeric key."""
+    from pamarm._keys import check_plausible, resolve
+
     shown = printable(text, 120)
     if "=" not in text:
         raise ParameterError(f"--sample {shown}: expected KEY=LO:HI")
-    key, spec = (s.strip() for s in text.split("=", 1))
+    name, spec = (s.strip() for s in text.split("=", 1))
+    typed = resolve(name, f"--sample {name}")
+    key = typed.key
     meta = _field_meta(key)
     if _kind(meta) == "str":
         raise ParameterError(f"--sample {key}: a choice ({', '.join(meta['choices'])}) cannot be sampled; use --param")
@@ -174,7 +193,9 @@ def parse_sample(text: str) -> SampleRange:
     lo, hi = (_number(key, p, w) for p, w in zip(parts, ("LO", "HI")))
     if not lo < hi:
         raise ParameterError(f"--sample {shown}: LO {lo:g} must be below HI {hi:g}")
-    return SampleRange(key, lo, hi)
+    lo, hi = lo * typed.scale, hi * typed.scale
+    check_plausible(typed, [lo, hi], f"--sample {shown}")
+    return SampleRange(key, lo, hi, typed.column(), typed.scale)
 
 
 def sample_points(ranges: Sequence[SampleRange], n: int, seed: int, design: str) -> list[tuple]:
@@ -215,6 +236,16 @@ class SweepSpec:
     series: tuple[str, ...] = ()
     series_every: int = 10
     design: dict = field(default_factory=dict)
+    #: (column name with its unit, factor from the column's unit to SI), one per key
+    columns: tuple[tuple[str, float], ...] = ()
+
+    def column_names(self) -> tuple[tuple[str, float], ...]:
+        """Each varied key's table column and the factor from its unit to SI."""
+        if self.columns:
+            return self.columns
+        from pamarm._keys import resolve
+
+        return tuple((resolve(k).column(), 1.0) for k in self.keys)
 
     @property
     def n_cases(self) -> int:
@@ -251,6 +282,7 @@ class SweepSpec:
             "chunk_size": self.chunk_size,
             "series": list(self.series),
             "series_every": self.series_every,
+            "columns": [list(c) for c in self.column_names()],
         }
         self.__dict__["_described"] = ((id(self.cases), len(self.cases), self.chunk_size, self.series, self.series_every), described)
         return dict(described)
@@ -297,8 +329,15 @@ def build_spec(rig: Rig, grid: Sequence[GridAxis] = (), samples: Sequence[Sample
         info.update(sample={r.key: [r.lo, r.hi] for r in samples}, n=n, seed=seed, method=design)
     if chunk_size is not None and chunk_size < 1:
         raise ParameterError(f"--chunk-size {chunk_size}: expected at least 1")
+    from pamarm._keys import resolve
+
+    columns = tuple((a.column or resolve(a.key).column(), a.scale) for a in (*grid, *samples))
+    names = [c for c, _ in columns]
+    clash = {c for c in names if names.count(c) > 1}
+    if clash:
+        raise ParameterError(f"{', '.join(sorted(clash))}: varied more than once")
     return SweepSpec(rig=rig, keys=tuple(keys), cases=cases, chunk_size=chunk_size or default_chunk_size(len(cases)),
-                     series=tuple(series), series_every=series_every, design=info)
+                     series=tuple(series), series_every=series_every, design=info, columns=columns)
 
 
 # --- running one chunk (in a worker) ------------------------------------------------------------
@@ -379,10 +418,10 @@ def _schema(spec: SweepSpec):
 
     types = {"float": pa.float64(), "int": pa.int64(), "str": pa.string()}
     cols = [pa.field("case", pa.int64())]
-    cols += [pa.field(k, types[kind]) for k, kind in zip(spec.keys, spec.kinds())]
+    cols += [pa.field(c, types[kind]) for (c, _), kind in zip(spec.column_names(), spec.kinds())]
     cols += [pa.field("status", pa.string()), pa.field("message", pa.string()), pa.field("steps", pa.int64())]
     cols += [pa.field(k, pa.float64()) for k in M.METRIC_KEYS]
-    cols += [pa.field(f"series_{n}", pa.list_(pa.float64())) for n in spec.series]
+    cols += [pa.field(series_column(n), pa.list_(pa.float64())) for n in spec.series]
     meta = dict(spec.describe(), fingerprint=spec.fingerprint(),
                 series_interval_s=spec.rig.controller.sample_period * spec.series_every if spec.series else None)
     return pa.schema(cols, metadata={SCHEMA_KEY: json.dumps(meta, sort_keys=True).encode()})
@@ -393,12 +432,22 @@ def chunk_table(spec: SweepSpec, result: dict):
 
     schema = _schema(spec)
     data: dict[str, list] = {"case": result["case"]}
-    for j, k in enumerate(spec.keys):
-        data[k] = [v[j] for v in result["values"]]
+    for j, ((column, scale), kind) in enumerate(zip(spec.column_names(), spec.kinds())):
+        data[column] = [v[j] / scale if kind == "float" and scale != 1.0 else v[j] for v in result["values"]]
+    for name in spec.series:
+        data[series_column(name)] = [r[f"series_{name}"] for r in result["rows"]]
     for name in schema.names:
         if name not in data:
             data[name] = [r[name] for r in result["rows"]]
     return pa.Table.from_pydict(data, schema=schema)
+
+
+def series_column(name: str) -> str:
+    """The table column of a kept signal: ``series_theta_rad`` (SI, with its unit)."""
+    from pamarm._keys import unit_suffix
+
+    unit = S.UNITS[name]
+    return f"series_{name}" + (f"_{unit_suffix(unit)}" if unit else "")
 
 
 def read_fingerprint(path: Path) -> str | None:

@@ -1,0 +1,325 @@
+"""Result objects of the Python API (:mod:`pamarm.api`): each wraps what a study computed and
+offers ``.to_pandas()``, ``.plot()``, a one-line ``repr`` and an HTML view for notebooks.
+
+The run's own result, :class:`pamarm.sim.result.SimulationResult`, has the same methods.
+Figures are returned detached from pyplot (they display once in a notebook, and are saved with
+``fig.savefig(...)``).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas
+    from matplotlib.figure import Figure
+
+DEG = math.pi / 180.0
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "n/a" if not math.isfinite(v) else f"{v:.4g}"
+    return str(v)
+
+
+def html_table(rows: list[tuple[str, Any]], title: str) -> str:
+    """A small two-column HTML table (a notebook's view of a result)."""
+    body = "".join(f"<tr><th style='text-align:left'>{html.escape(str(k))}</th>"
+                   f"<td style='text-align:left'>{html.escape(_fmt(v))}</td></tr>" for k, v in rows)
+    return f"<div><strong>{html.escape(title)}</strong><table>{body}</table></div>"
+
+
+def detached(fig):
+    """The figure, no longer managed by pyplot (it shows once in a notebook; savefig still works)."""
+    from pamarm.plotting import _plt
+
+    _plt().close(fig)
+    return fig
+
+
+def _pandas():
+    try:
+        import pandas
+    except ImportError:  # pragma: no cover - pandas is a dependency
+        raise ImportError("to_pandas() needs pandas: pip install pandas") from None
+    return pandas
+
+
+class SweepResult:
+    """A sweep: one row per case (the varied values in their columns' units, status, message,
+    every metric, kept series). ``table`` is the pyarrow table, ``report`` the run's figures,
+    ``path`` the Parquet file (None when the sweep ran without ``out``)."""
+
+    def __init__(self, table, report, path: Path | None):
+        self.table = table
+        self.report = report
+        self.path = path
+
+    @property
+    def cases(self) -> int:
+        return self.table.num_rows
+
+    @property
+    def status_counts(self) -> dict[str, int]:
+        return dict(self.report.status_counts)
+
+    @property
+    def ok(self) -> int:
+        return self.status_counts.get("ok", 0)
+
+    @property
+    def varied(self) -> list[str]:
+        """The columns of the varied keys (between ``case`` and ``status``)."""
+        names = self.table.column_names
+        return names[1:names.index("status")]
+
+    def to_pandas(self) -> "pandas.DataFrame":
+        """The table as a DataFrame (undefined metrics, such as a run that never settles, are NaN)."""
+        _pandas()
+        return self.table.to_pandas()
+
+    def plot(self, y: str = "speed_integral_rad", x: str | None = None) -> "Figure":
+        """Metric ``y`` against the varied column ``x`` (default: the first), one series per value
+        of a second varied column with few values; failed cases are left out."""
+        from pamarm.plotting import _plt
+
+        df = self.to_pandas()
+        if y not in df.columns:
+            raise ValueError(f"y={y!r}: not a column of the sweep; columns: {', '.join(df.columns)}")
+        x = x or (self.varied[0] if self.varied else "case")
+        if x not in df.columns:
+            raise ValueError(f"x={x!r}: not a column of the sweep; columns: {', '.join(df.columns)}")
+        ok = df[df["status"] == "ok"]
+        others = [c for c in self.varied if c != x and df[c].nunique() <= 8]
+        fig, ax = _plt().subplots(figsize=(7.0, 4.2))
+        if others:
+            for value, group in ok.groupby(others[0]):
+                group = group.sort_values(x)
+                ax.plot(group[x], group[y], marker="o", ms=3, lw=1, label=f"{others[0]} = {value}")
+            ax.legend(fontsize=8)
+        elif ok[x].nunique() < len(ok) or len(ok) > 200:
+            ax.scatter(ok[x], ok[y], s=6, alpha=0.6)
+        else:
+            ok = ok.sort_values(x)
+            ax.plot(ok[x], ok[y], marker="o", ms=3)
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
+        ax.set_title(f"sweep: {self.cases} cases, {self.ok} ok", fontsize=9)
+        ax.grid(alpha=0.3)
+        return detached(fig)
+
+    def __repr__(self) -> str:
+        failed = ", ".join(f"{n} {s}" for s, n in sorted(self.status_counts.items()) if s != "ok")
+        return (f"SweepResult({self.cases} cases, {self.ok} ok" + (f", {failed}" if failed else "")
+                + f"; varied: {', '.join(self.varied)}; {self.report.seconds:.2f} s)")
+
+    def _repr_html_(self) -> str:
+        rows = [("cases", self.cases), *((f"status {s}", n) for s, n in sorted(self.status_counts.items())),
+                ("varied", ", ".join(self.varied)), ("seconds", self.report.seconds),
+                ("table", str(self.path) if self.path else "in memory")]
+        head = self.to_pandas().head(10).to_html(max_cols=12)
+        return html_table(rows, "pamarm sweep") + head
+
+
+class CompareResult:
+    """A comparison of brake laws (``raw``: :class:`pamarm.study.compare.Comparison`)."""
+
+    def __init__(self, raw, rig):
+        self.raw = raw
+        self.rig = rig
+
+    @property
+    def findings(self) -> list[str]:
+        return self.raw.findings()
+
+    @property
+    def scenarios(self) -> list:
+        return self.raw.scenarios
+
+    @property
+    def skipped(self) -> dict[str, str]:
+        return self.raw.skipped
+
+    def to_pandas(self) -> "pandas.DataFrame":
+        """Every run: scenario, load_n, target_deg, stiffness_nm_per_deg, law, setting, status, the raw
+        metrics and the ratios to the brake-off run of the scenario (``runs.csv``)."""
+        from pamarm.study.compare import runs_table
+
+        header, rows = runs_table(self.raw)
+        return _pandas().DataFrame(rows, columns=header)
+
+    def summary(self) -> "pandas.DataFrame":
+        """Per law and setting: mean and worst ratios over the scenarios, cost, Pareto (``summary.csv``)."""
+        from pamarm.study.compare import summary_table
+
+        header, rows = summary_table(self.raw)
+        return _pandas().DataFrame(rows, columns=header)
+
+    def best(self) -> "pandas.DataFrame":
+        """Each law at its best setting (lowest mean J_v/off + J_e/off), best first, and the paper's law
+        as published last."""
+        df = self.summary()
+        best = {(s["law"], s["setting_label"]) for s in self.raw.best.values()}
+        ref = (self.raw.reference["law"], self.raw.reference["setting_label"])
+        chosen = df[[(a, b) in best for a, b in zip(df["law"], df["setting_label"])]]
+        chosen = chosen.assign(score=chosen["jv_ratio"] + chosen["je_ratio"]).sort_values("score")
+        reference = df[[(a, b) == ref for a, b in zip(df["law"], df["setting_label"])]].assign(law="energy (paper)")
+        return _pandas().concat([chosen.drop(columns="score"), reference], ignore_index=True)
+
+    def markdown(self) -> str:
+        from pamarm.study.compare import markdown_table
+
+        return markdown_table(self.raw)
+
+    def plot(self) -> "Figure":
+        """Mean J_v ratio against mean J_e ratio per law over its sweep, with the Pareto front."""
+        from pamarm.study.compare import pareto_figure
+
+        return detached(pareto_figure(self.raw))
+
+    def __repr__(self) -> str:
+        best = min(self.raw.best.values(), key=lambda s: s["score"])
+        return (f"CompareResult({len(self.raw.laws)} laws over {len(self.scenarios)} scenarios, {len(self.raw.runs)} runs; "
+                f"best: {best['law']} ({best['setting_label']}), J_v/off {best['jv_ratio']:.3f}, "
+                f"J_e/off {best['je_ratio']:.3f})")
+
+    def _repr_html_(self) -> str:
+        rows = [("laws", ", ".join(self.raw.laws)), ("scenarios", len(self.scenarios)), ("runs", len(self.raw.runs)),
+                ("skipped", ", ".join(self.skipped) or "none")]
+        return html_table(rows, "pamarm compare") + self.best().to_html(max_cols=14, index=False)
+
+
+class TuneResult:
+    """A tuning (``raw``: :class:`pamarm.study.tune.TuneResult`); values in the parameter's display
+    unit (deg for angles)."""
+
+    def __init__(self, raw):
+        self.raw = raw
+
+    @property
+    def law(self) -> str:
+        return self.raw.law
+
+    @property
+    def parameter(self) -> str:
+        return f"controller.{self.raw.parameter.key}"
+
+    @property
+    def unit(self) -> str:
+        return self.raw.parameter.unit
+
+    @property
+    def optimum(self) -> float:
+        """The set optimum, in :attr:`unit`."""
+        return float(self.raw.parameter.display(self.raw.optimum))
+
+    @property
+    def optimum_objective(self) -> float:
+        return float(self.raw.optimum_objective)
+
+    @property
+    def default(self) -> float:
+        """The rig's own value, in :attr:`unit`."""
+        return float(self.raw.parameter.display(self.raw.default))
+
+    def spread(self) -> dict[str, float]:
+        """Median, mean, std, min and max of the per-scenario optima, in :attr:`unit`."""
+        return self.raw.spread()
+
+    def to_dict(self) -> dict:
+        return self.raw.to_dict()
+
+    def to_pandas(self) -> "pandas.DataFrame":
+        """The landscape: one row per grid value (column named with its unit), the set objective and
+        each scenario's objective (``landscape.csv``)."""
+        from pamarm.io.studies import landscape_table
+
+        header, rows = landscape_table(self.raw)
+        return _pandas().DataFrame(rows, columns=header)
+
+    def plot(self) -> "Figure":
+        from pamarm.study.tune import landscape_figure
+
+        return detached(landscape_figure(self.raw))
+
+    def __repr__(self) -> str:
+        fp = self.raw.parameter
+        return (f"TuneResult({self.law} law, {fp.symbol} over {len(self.raw.scenarios)} scenario(s): optimum "
+                f"{self.optimum:.4g} {self.unit} (objective {self.optimum_objective:.4f}); rig value {self.default:.4g} "
+                f"{self.unit} (objective {self.raw.default_objective:.4f}); {self.raw.evaluations} runs)")
+
+    def _repr_html_(self) -> str:
+        s = self.spread()
+        rows = [("law", self.law), ("parameter", f"{self.parameter} [{self.unit}]"),
+                ("optimum", self.optimum), ("objective at the optimum", self.optimum_objective),
+                ("rig value", self.default), ("objective at the rig value", float(self.raw.default_objective)),
+                ("scenarios", len(self.raw.scenarios)),
+                ("per-scenario optima", f"median {s['median']:.4g}, range [{s['min']:.4g}, {s['max']:.4g}] {self.unit}"),
+                ("runs", self.raw.evaluations)]
+        return html_table(rows, "pamarm tune")
+
+
+class ReproduceResult:
+    """The paper's study (``raw``: :class:`pamarm.study.reproduce.Reproduction`): the theta_alpha
+    sweep, the selection, the paper's claims with verdicts, and the files written (none without
+    ``out``)."""
+
+    def __init__(self, raw, out: Path | None):
+        self.raw = raw
+        self.out = out
+
+    @property
+    def selected_deg(self) -> float:
+        return float(self.raw.selection.theta_alpha_deg)
+
+    @property
+    def claims(self) -> list:
+        return list(self.raw.claims)
+
+    @property
+    def files(self) -> list[Path]:
+        return list(self.raw.files) if self.out is not None else []
+
+    def claims_table(self) -> "pandas.DataFrame":
+        """Each of the paper's claims: figure, statement, verdict and this model's numbers."""
+        rows = [{k: getattr(c, k) for k in ("figure", "statement", "verdict", "evidence") if hasattr(c, k)}
+                for c in self.raw.claims]
+        return _pandas().DataFrame(rows)
+
+    def to_pandas(self) -> "pandas.DataFrame":
+        """The theta_alpha sweep (``sweep.csv``): theta_alpha_deg, law, status, every metric, the
+        ratios to no brake and the selection score."""
+        import io
+
+        from pamarm.study.section import sweep_csv
+
+        s = self.raw.selection
+        extra = {"speed_integral_ratio": s.speed_ratio, "difference_area_ratio": s.area_ratio, "score": s.score}
+        return _pandas().read_csv(io.StringIO(sweep_csv(self.raw.sweep, extra)), comment="#")
+
+    def plot(self) -> "Figure":
+        """The paper's Fig 9: J_v and J_e against theta_alpha, the paper's cases and the selection marked."""
+        from pamarm.figures import fig9_sweep
+        from pamarm.study.section import PAPER_CASES_DEG, PAPER_CHOICE_DEG
+
+        sw, s = self.raw.sweep, self.raw.selection
+        return detached(fig9_sweep(sw.angles_deg, sw.metric("speed_integral_rad"), sw.metric("difference_area_rad_s"),
+                                   paper_cases_deg=PAPER_CASES_DEG, selected_deg=s.theta_alpha_deg,
+                                   weights_text=s.weights.text(), paper_choice_deg=PAPER_CHOICE_DEG))
+
+    def __repr__(self) -> str:
+        verdicts = ", ".join(f"{c.figure}: {c.verdict}" for c in self.raw.claims)
+        where = f"{len(self.files)} files in {self.out}" if self.out is not None else "no files"
+        return (f"ReproduceResult(selected theta_alpha = {self.selected_deg:g} deg; {verdicts}; {where}; "
+                f"{self.raw.seconds:.1f} s)")
+
+    def _repr_html_(self) -> str:
+        rows = [("selected theta_alpha [deg]", self.selected_deg),
+                ("weights (J_v, J_e)", self.raw.selection.weights.text()),
+                *((f"{c.figure}", c.verdict) for c in self.raw.claims),
+                ("files", f"{len(self.files)} in {self.out}" if self.out is not None else "none (no out)")]
+        return html_table(rows, "pamarm reproduce")
