@@ -29,7 +29,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="pamarm-mc-") as tmp:
         for n in args.cases:
             cmd = [sys.executable, "-m", "pamarm.cli", "sweep", "--n", str(n), "--seed", "0", "--quiet", "--json",
-                   "--out", str(Path(tmp) / f"mc{n}.parquet")]
+                   "--out", str(Path(tmp) / f"mc{n}")]
             for s in SWEEP_SAMPLES:
                 cmd += ["--sample", s]
             cmd += ["--executor", args.executor]

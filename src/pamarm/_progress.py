@@ -10,11 +10,11 @@ import re
 import sys
 import threading
 
-#: The compile notice appears when preparing the kernel takes longer than this (loading it from
-#: the cache takes a fraction of a second; compiling it, tens of seconds).
-NOTICE_AFTER_S = 1.0
-NOTICE = ("compiling the simulation kernel (the first run on this machine; it is cached, later runs "
-          "start at once)")
+#: The compile notice appears when preparing the kernel takes longer than this: loading it from
+#: numba's cache takes 0.3-2 s (the latter on a loaded 2-core machine), compiling it 20-60 s.
+NOTICE_AFTER_S = 3.0
+NOTICE = ("compiling the simulation kernel (once per machine and pamarm version, up to a minute; later runs "
+          "load it from the cache)")
 
 _prepared = False
 
@@ -48,11 +48,13 @@ class Progress:
     def __call__(self, done: int, total: int, resumed: int = 0) -> None:
         if self.quiet:
             return
-        if self.bar is None or self.bar.total != total:
+        if self.bar is None:
             self._open(total, initial=done)
             if resumed:
                 self.note(f"resuming: {resumed} of {total} cases already done")
             return
+        if total != self.bar.total:  # an estimate that was refined (tune's count of runs)
+            self.bar.total = total
         self.bar.update(done - self.bar.n)
 
     def note(self, text: str) -> None:
@@ -106,7 +108,13 @@ def prepare_kernel(rig, *, quiet: bool = False, say=None) -> None:
     if _prepared or rig.sim.integrator == "reference":
         return
     from pamarm.params import PamarmError
+    from pamarm.sim import engine
     from pamarm.sim.engine import simulate
+
+    try:  # the muscle table first (about a second to build): the timer is for the kernel alone
+        engine.muscle_table(rig.muscle)
+    except (PamarmError, AttributeError):
+        pass
 
     def notice():
         if quiet:

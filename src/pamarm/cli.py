@@ -18,7 +18,7 @@ import sys
 from pamarm import __version__
 from pamarm.params import PamarmError
 
-COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator", "muscle")
+COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator", "muscle", "params")
 #: argparse quotes what was typed (``invalid choice: '...'``): at most this much of a message
 MESSAGE_CHARS = 800
 

@@ -239,3 +239,41 @@ def figure_png(fig, dpi: int = 120) -> bytes:
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
     _plt().close(fig)
     return buf.getvalue()
+
+
+#: Line styles that tell a panel's signals apart when several runs share the colours.
+_STYLES = ("-", "--", ":", "-.")
+
+
+def overlay_figure(runs, *, title: str = "", target_rad: float | None = None):
+    """The standard panels of several runs, overlaid: ``runs`` is a list of (label, run); each run
+    has its colour, each signal of a panel its line style. Panels no run has are left out."""
+    plt = _plt()
+    chosen = []
+    for name, ylabel, series in PANELS:
+        present = [s for s in series if any(_signal(r, s[0]) is not None for _, r in runs)]
+        if present:
+            chosen.append((name, ylabel, present))
+    fig, axes = plt.subplots(len(chosen), 1, figsize=(8.0, 2.1 * len(chosen) + 0.8), sharex=True, squeeze=False)
+    t0 = min(float(r.time[0]) for _, r in runs)
+    t1 = max(float(r.time[-1]) for _, r in runs)
+    for ax, (name, ylabel, series) in zip(axes[:, 0], chosen):
+        for i, (label, run) in enumerate(runs):
+            for j, (sig, sig_label, scale, *_rest) in enumerate(series):
+                y = _signal(run, sig)
+                if y is None:
+                    continue
+                ax.plot(run.time, y * scale, ls=_STYLES[j % len(_STYLES)], lw=1.2, color=f"C{i % 10}",
+                        label=f"{label}: {sig_label}" if len(series) > 1 else label)
+        if name == "angle" and target_rad is not None:
+            ax.axhline(target_rad * DEG, color="k", ls="--", lw=1, label="desired angle")
+        ax.set_ylabel(ylabel, fontsize=9)
+        ax.set_title(name, fontsize=9, loc="left")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=6, ncol=2)
+    axes[-1, 0].set_xlabel("time [s]")
+    axes[-1, 0].set_xlim(t0, t1)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

@@ -12,7 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from pamarm.commands.common import add_rig_options, rig_from_args
+from pamarm.commands.common import add_report_options, add_rig_options, rig_from_args
 
 #: The Monte Carlo of the sweep figure: four rig keys drawn by Latin hypercube (SI).
 SWEEP_SAMPLES = (
@@ -38,12 +38,17 @@ def add_parser(sub) -> None:
     p.add_argument("--cold-repeat", type=int, default=3, metavar="N", help="cold simulate processes (default 3)")
     p.add_argument("--sweep-cases", type=int, default=1000, metavar="N", help="cases of the sweep figure (default 1000)")
     p.add_argument("--workers", type=int, metavar="N", help="sweep workers (default: all usable cores)")
-    p.add_argument("--json", action="store_true", help="print one JSON object of the figures on stdout")
+    add_report_options(p, "the figures")
     p.set_defaults(func=run)
 
 
+_QUIET = False
+
+
 def _say(msg: str) -> None:
-    sys.stderr.write(f"bench: {msg}\n")
+    if _QUIET:
+        return
+    sys.stderr.write(f"pamarm bench: {msg}\n")
     sys.stderr.flush()
 
 
@@ -122,7 +127,7 @@ def measure_cold(rig_args: list[str], repeat: int, workdir: Path) -> float:
 def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir: Path) -> dict:
     """Throughput and peak memory of a Monte Carlo sweep in its own process."""
     cmd = [sys.executable, "-m", "pamarm.cli", "sweep", *rig_args, "--n", str(cases), "--seed", "0",
-           "--out", str(workdir / "sweep.parquet"), "--quiet", "--json"]
+           "--out", str(workdir / "sweep"), "--quiet", "--json"]
     for s in SWEEP_SAMPLES:
         cmd += ["--sample", s]
     if workers:
@@ -141,6 +146,8 @@ def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir:
 def run(args) -> int:
     from pamarm.study.sweep import default_workers
 
+    global _QUIET
+    _QUIET = args.quiet
     _check_counts(args)
     rig = rig_from_args(args)
     rig_args = _rig_cli_args(args)

@@ -62,38 +62,116 @@ def add_cost_option(p: argparse.ArgumentParser) -> None:
                         f"{cost.MAX_MEMORY_BYTES // 2**30} GiB (or half the machine's memory) for its signals")
 
 
-def add_rig_options(p: argparse.ArgumentParser, *, controller: bool = True) -> None:
+def add_rig_options(p: argparse.ArgumentParser, *, controller: str | None = "one") -> None:
+    """The rig and task options. ``controller``: ``"one"`` (``--controller LAW`` and
+    ``--theta-alpha``), ``"list"`` (``--controller LAW[,LAW...]``, repeatable) or None."""
+    from pamarm._laws import law_names
+
     p.add_argument("--rig", metavar="FILE", help="rig file, folder holding rig.toml, or a shipped rig's name (tomori2013, "
                                              "festo_dmsp20, mckibben_lab; default: tomori2013)")
-    if controller:
-        from pamarm.control.laws import LAW_IDS
-
-        p.add_argument("--controller", choices=tuple(LAW_IDS), help="brake law (default: the rig's)")
-        p.add_argument("--theta-alpha", type=_finite, metavar="DEG", help="dissipation section theta_alpha [deg]")
+    if controller == "one":
+        p.add_argument("--controller", choices=law_names(), metavar="LAW",
+                       help=f"brake law: {', '.join(law_names())} (default: the rig's)")
+        p.add_argument("--theta-alpha", type=_finite, metavar="DEG",
+                       help="dissipation section theta_alpha [deg] (laws with a section only)")
+    elif controller == "list":
+        p.add_argument("--controller", action="append", default=[], metavar="LAW[,LAW...]",
+                       help=f"brake laws to run, comma-separated or repeated: {', '.join(law_names())} (default: all)")
     p.add_argument("--target", type=_finite, metavar="DEG", help="desired angle [deg]")
     p.add_argument("--stiffness", type=_finite, metavar="NM_PER_DEG", help="joint stiffness [N m/deg]")
     p.add_argument("--load", type=_finite, metavar="N", help="load weight at the tip [N]")
     p.add_argument("--duration", type=_finite, metavar="S", help="simulated time [s]")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override any rig parameter in SI units, e.g. brake.coil_time_constant=0.005 (repeatable)")
+                   help="override any rig parameter in SI units, e.g. brake.coil_time_constant=0.005, or in the unit "
+                        "a suffix names, e.g. controller.dissipation_section_deg=20 (repeatable)")
+
+
+def add_output_options(p: argparse.ArgumentParser, files: str, *, default: str | None = None,
+                       required: bool = False) -> None:
+    """``--out DIR``, the folder a command writes its files into (the same in every command), and
+    ``--overwrite``, without which an earlier output there is never replaced."""
+    where = f" (default: {default})" if default else ""
+    p.add_argument("--out", metavar="DIR", default=default, required=required,
+                   help=f"folder to write {files} into{where}")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier output in --out")
+
+
+def add_report_options(p: argparse.ArgumentParser, what: str = "the result") -> None:
+    """``--json`` (machine-readable output on stdout) and ``--quiet`` (nothing on stderr but errors)."""
+    p.add_argument("--json", action="store_true", help=f"print {what} as one JSON object on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress or notices on stderr (errors still)")
+
+
+def add_parallel_options(p: argparse.ArgumentParser) -> None:
+    """``--workers`` and ``--executor``: the local executors of sweeps, compare and tune."""
+    p.add_argument("--workers", type=integer(1, 100_000), metavar="N",
+                   help="local workers (default and at most: all usable cores)")
+    p.add_argument("--executor", choices=("processes", "threads"), default="processes",
+                   help="local workers are processes (default) or threads around the GIL-free kernel")
+
+
+def laws_from_args(args) -> list[str] | None:
+    """The laws of ``--controller LAW[,LAW...]`` (repeatable), or None (all)."""
+    from pamarm._laws import law_names
+
+    items = list(getattr(args, "controller", None) or [])
+    if not items:
+        return None
+    laws = [t.strip() for item in items for t in item.split(",") if t.strip()]
+    for law in laws:
+        if law not in law_names():
+            raise ParameterError(f"--controller {','.join(items)}: unknown brake law {law!r}; known: "
+                                 f"{', '.join(law_names())}")
+    if not laws:
+        raise ParameterError(f"--controller {','.join(items)!r}: name at least one brake law; known: "
+                             f"{', '.join(law_names())}")
+    return laws
 
 
 def rig_from_args(args) -> Rig:
-    """Load the rig and apply the options: --set first, then the named options (in SI)."""
+    """Load the rig and apply the options: --set first, then the named options (in SI). An option
+    the chosen law ignores (--theta-alpha with a law without a dissipation section) is an error."""
+    from pamarm._laws import check_section_option
+
     changes = parse_overrides(args.set)
+    controller = getattr(args, "controller", None)
     named = {
         ("task", "target"): getattr(args, "target", None),
         ("task", "stiffness"): getattr(args, "stiffness", None),
         ("task", "load"): getattr(args, "load", None),
         ("sim", "duration"): getattr(args, "duration", None),
         ("controller", "dissipation_section"): getattr(args, "theta_alpha", None),
-        ("controller", "law"): getattr(args, "controller", None),
+        ("controller", "law"): controller if isinstance(controller, str) else None,
     }
     scale = {("task", "target"): DEG, ("task", "stiffness"): 1.0 / DEG, ("controller", "dissipation_section"): DEG}
     for (section, key), value in named.items():
         if value is not None:
             changes.setdefault(section, {})[key] = value * scale.get((section, key), 1.0) if not isinstance(value, str) else value
-    if getattr(args, "theta_alpha", None) is not None and args.theta_alpha <= 0:
-        raise ParameterError(f"--theta-alpha {args.theta_alpha:g}: the dissipation section must be in (0, theta_d] deg")
+    theta_alpha = getattr(args, "theta_alpha", None)
+    if theta_alpha is not None and theta_alpha <= 0:
+        raise ParameterError(f"--theta-alpha {theta_alpha:g}: the dissipation section must be in (0, theta_d] deg")
     rig = load_rig(args.rig, None)
-    return rig.replace(**changes) if changes else rig
+    rig = rig.replace(**changes) if changes else rig
+    if theta_alpha is not None:
+        check_section_option(rig.controller.law, rig, f"--theta-alpha {theta_alpha:g}")
+    return rig
+
+
+def progress_for(args, desc: str, unit: str = "run"):
+    """The command's progress bar (nothing with ``--quiet``)."""
+    from pamarm._progress import Progress
+
+    return Progress(desc, quiet=getattr(args, "quiet", False), unit=unit)
+
+
+def prepare(args, rig, progress=None) -> None:
+    """Load or compile the kernel before the work starts, saying so when it compiles."""
+    from pamarm._progress import prepare_kernel
+
+    prepare_kernel(rig, quiet=getattr(args, "quiet", False), say=progress.note if progress is not None else None)
+
+
+def command_line() -> list[str]:
+    import sys
+
+    return ["pamarm", *sys.argv[1:]]

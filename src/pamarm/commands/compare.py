@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 import sys
 
-from pamarm.commands.common import add_cost_option, add_rig_options, rig_from_args
-
-FILES = ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png", "responses.png", "driver.png",
-         "runs.parquet")
+from pamarm.commands.common import (add_cost_option, add_output_options, add_parallel_options, add_report_options,
+                                   add_rig_options, command_line, laws_from_args, prepare, progress_for,
+                                   rig_from_args)
+from pamarm.io.studies import COMPARE_FILES as FILES
 
 
 def add_parser(sub) -> None:
@@ -16,56 +16,20 @@ def add_parser(sub) -> None:
         "compare", help="compare the brake laws over a scenario set",
         description="Run every brake law (each over a sweep of its free parameter) on a scenario set (default: "
                     "the paper's case plus loads 0-15 N x targets 30-90 deg x stiffness 0.05-0.2 N m/deg) and "
-                    "report each metric normalised by the brake-off run of the same scenario, with control cost. "
-                    "--target, --stiffness and --load change the rig's own case, the first scenario of the default set.")
-    add_rig_options(p, controller=False)
+                    "report each metric normalised by the brake-off run of the same scenario, with control cost, "
+                    "on all local cores. --target, --stiffness and --load change the rig's own case, the first "
+                    "scenario of the default set.")
+    add_rig_options(p, controller="list")
     p.add_argument("--scenarios", metavar="FILE",
-                   help="TOML file of [[scenario]] tables (name, load_n, target_deg, stiffness_nm_per_deg)")
-    p.add_argument("--laws", metavar="LIST", help="comma-separated brake laws (default: all; the paper's is always run)")
+                   help="TOML file of [[scenario]] tables (name, load_n [N], target_deg [deg], "
+                        "stiffness_nm_per_deg [N m/deg])")
     p.add_argument("--no-sweep", action="store_true", help="run each law at the rig's setting only")
-    p.add_argument("--out", metavar="DIR",
-                   help="write runs.csv, summary.csv, comparison.md, comparison.json, pareto.png, responses.png, driver.png "
-                        "and runs.parquet")
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    add_output_options(p, ", ".join(FILES))
     p.add_argument("--no-plot", action="store_true", help="with --out, skip the figures")
+    add_parallel_options(p)
+    add_report_options(p, "the summary")
     add_cost_option(p)
     p.set_defaults(func=run)
-
-
-def progress_printer(label: str, estimate: bool = False):
-    """Progress lines on stderr every 10 %; with ``estimate`` the total is an upper bound (runs
-    that repeat an earlier one are not run again), so the lines say so and the last one gives the
-    count actually run."""
-    state = {"next": 0}
-
-    def report(done: int, total: int) -> None:
-        pct = 100 * done // max(total, 1)
-        if pct >= state["next"] or done == total:
-            if estimate and done < total:
-                sys.stderr.write(f"{label}: {done} runs of at most {total}\n")
-            elif estimate:
-                sys.stderr.write(f"{label}: done, {done} runs\n")
-            else:
-                sys.stderr.write(f"{label}: {done}/{total} runs ({pct} %)\n")
-            sys.stderr.flush()
-            state["next"] = pct - pct % 10 + 10
-
-    return report
-
-
-def parse_laws(text: str | None) -> list[str] | None:
-    from pamarm.control.laws import LAW_IDS
-    from pamarm.params import ParameterError
-
-    if text is None:
-        return None
-    laws = [t.strip() for t in text.split(",") if t.strip()]
-    for law in laws:
-        if law not in LAW_IDS:
-            raise ParameterError(f"--laws {text}: unknown brake law {law!r}; known: {', '.join(LAW_IDS)}")
-    if not laws:
-        raise ParameterError(f"--laws {text!r}: name at least one brake law; known: {', '.join(LAW_IDS)}")
-    return laws
 
 
 def run(args) -> int:
@@ -73,66 +37,34 @@ def run(args) -> int:
 
     from pamarm import cost
     from pamarm._files import OutputFolder
-
-    rig = rig_from_args(args)
-    laws = parse_laws(args.laws)
     from pamarm.study import compare as C
 
+    laws = laws_from_args(args)
+    args.controller = None  # the laws are the study's, not the rig's
+    rig = rig_from_args(args)
     scenarios = C.load_scenarios(args.scenarios) if args.scenarios else None
     cost.check_rig(rig, allow_large=args.allow_large, what="each run of the comparison")
-    command = ["pamarm", *sys.argv[1:]]
+    command = command_line()
     # the folder is locked and checked before the study, and its files are replaced together at the end
-    with OutputFolder(args.out, FILES, command=command) if args.out else contextlib.nullcontext() as out:
+    with OutputFolder(args.out, FILES, command=command, overwrite=args.overwrite) if args.out \
+            else contextlib.nullcontext() as out:
         return _run(args, rig, laws, scenarios, command, out)
 
 
 def _run(args, rig, laws, scenarios, command, out) -> int:
-    from pamarm.io.output import json_safe
+    from pamarm.io.studies import comparison_document, write_comparison
     from pamarm.study import compare as C
 
-    result = C.compare(rig, scenarios, laws, sweep=not args.no_sweep, progress=progress_printer("compare"))
-    table = C.markdown_table(result)
-    notes = result.findings()
-    document = {
-        "command": command,
-        "scenarios": [s.describe() for s in result.scenarios],
-        "skipped": result.skipped,
-        "reference": {k: v for k, v in result.reference.items()},
-        "best": {law: s for law, s in result.best.items()},
-        "summary": result.summary,
-        "findings": notes,
-        "driver": C.driver_summary(rig),
-    }
-    document = json_safe(document)
+    progress = progress_for(args, "compare")
+    prepare(args, rig, progress)
+    with progress:
+        result = C.compare(rig, scenarios, laws, sweep=not args.no_sweep, progress=progress, workers=args.workers,
+                           executor=args.executor)
+    document = comparison_document(rig, result, command)
     if out is not None:
-        h, rows = C.runs_table(result)
-        out.file("runs.csv").write_text(C.csv_text(h, rows), encoding="utf-8")
-        _parquet(out.file("runs.parquet"), h, rows)
-        h, rows = C.summary_table(result)
-        out.file("summary.csv").write_text(C.csv_text(h, rows), encoding="utf-8")
-        md = ["# Brake laws compared", "",
-              f"{len(result.scenarios)} scenarios; every metric divided by the brake-off run of the same scenario; "
-              "each law at the setting of its sweep with the lowest J_v/off + J_e/off (the paper's reference last).",
-              "", table, *[f"- {n}" for n in notes], ""]
-        out.file("comparison.md").write_text("\n".join(md), encoding="utf-8")
-        out.file("comparison.json").write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
-        if not args.no_plot:
-            from pamarm.plotting import save_figure
-
-            save_figure(C.pareto_figure(result), out.file("pareto.png"))
-            save_figure(C.response_panels(rig, result), out.file("responses.png"))
-            save_figure(C.driver_figure(rig), out.file("driver.png"))
+        write_comparison(out, rig, result, document, plot=not args.no_plot)
     if args.json:
         sys.stdout.write(json.dumps(document) + "\n")
     else:
-        sys.stdout.write(table + "\n" + "\n".join(notes) + "\n")
+        sys.stdout.write(C.markdown_table(result) + "\n" + "\n".join(document["findings"]) + "\n")
     return 0
-
-
-def _parquet(path, header, rows) -> None:
-    """Write the runs as Parquet (pyarrow is a dependency)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    columns = {name: [row[i] for row in rows] for i, name in enumerate(header)}
-    pq.write_table(pa.table(columns), path)

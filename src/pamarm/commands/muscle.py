@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from pamarm.commands.common import add_rig_options, rig_from_args
+from pamarm.commands.common import add_output_options, add_report_options, add_rig_options, rig_from_args
 
 FILES = ("force_map.csv", "force_map.png", "muscle.json")
 
@@ -19,13 +19,13 @@ def add_parser(sub) -> None:
                     "length, contraction range, force and slack contraction at the highest pressure, threshold "
                     "pressure, chamber volume, a force map's fit residual. With --out, write the model's force map "
                     "as a CSV in the format of the table model (a table copy of any muscle) and a figure.")
-    add_rig_options(p, controller=False)
+    add_rig_options(p, controller=None)
     p.add_argument("--pressures", metavar="KPA,...",
                    help="gauge pressures of the force map [kPa] (default: 6 steps up to pneumatics.max_pressure)")
     p.add_argument("--step", type=float, default=0.01, metavar="EPS",
-                   help="contraction step of the force map (default 0.01)")
-    p.add_argument("--out", metavar="DIR", help="write force_map.csv, force_map.png and muscle.json")
-    p.add_argument("--json", action="store_true", help="print the characteristics as one JSON object on stdout")
+                   help="contraction step of the force map [1, a ratio] (default 0.01)")
+    add_output_options(p, "force_map.csv, force_map.png and muscle.json")
+    add_report_options(p, "the characteristics")
     p.set_defaults(func=run)
 
 
@@ -56,6 +56,10 @@ def run(args) -> int:
         raise ParameterError(f"--step {args.step:g}: expected a contraction step in [0.0001, 0.1]")
     pressures = _pressures(args.pressures, rig.pneumatics.max_pressure)
     out = prepare_dir(args.out, FILES) if args.out else None
+    if out is not None and not args.overwrite:
+        from pamarm._files import check_no_output
+
+        check_no_output(out, FILES, f"--out {out}")
     m = rig.muscle
     table = muscle_table(m)
     info = describe(m, table, rig.pneumatics.max_pressure)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from pamarm.commands.common import add_cost_option, add_input_limit_option, add_rig_options, input_limit, rig_from_args
+from pamarm.commands.common import (add_cost_option, add_input_limit_option, add_output_options, add_report_options,
+                                   add_rig_options, command_line, input_limit, prepare, progress_for, rig_from_args)
 
 #: full runs the study holds in memory at once (the kept cases of Figs 8-11)
 RUNS_KEPT = 6
@@ -17,15 +18,16 @@ def add_parser(sub) -> None:
                     "theta_alpha, check the paper's claims, measure the sensitivity to the calibrated parameters, "
                     "and write fig8.png, fig9.png, fig10.png, fig11.png, sweep.csv, sensitivity.csv, report.md, "
                     "report.html and config.toml.")
-    add_rig_options(p, controller=False)
-    p.add_argument("--out", metavar="DIR", default="results", help="output folder (default: results)")
+    add_rig_options(p, controller=None)
+    add_output_options(p, "fig8-11.png, sweep.csv, sensitivity.csv, report.md, report.html and config.toml",
+                       default="results")
     p.add_argument("--experiment", metavar="CSV",
-                   help="a measured run to overlay in Fig 10 and compare in the report (format: see the README)")
+                   help="a measured run to overlay in Fig 10 and compare in the report (format: docs/formats.md)")
     p.add_argument("--weights", metavar="W_V,W_E",
                    help="weights of J_v and J_e in the selection score, each normalised by its no-brake value "
                         "(default 0.75,0.25)")
     p.add_argument("--no-sensitivity", action="store_true", help="skip the sensitivity sweeps")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_report_options(p, "the selection, the verdicts and the files")
     add_input_limit_option(p)
     add_cost_option(p)
     p.set_defaults(func=run)
@@ -61,17 +63,28 @@ def run(args) -> int:
     cost.check_rig(rig, allow_large=args.allow_large, at_once=RUNS_KEPT, what="each run of the study")
     measured = load_measured_run(args.experiment, limit=input_limit(args)) if args.experiment else None
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            sys.stderr.write(f"pamarm reproduce: {msg}\n")
-            sys.stderr.flush()
-
+    bar = progress_for(args, "reproduce", unit="case")
+    prepare(args, rig, bar)
     try:
         rep = reproduce(rig, args.out, weights=weights, measured=measured, sensitivity=not args.no_sensitivity,
-                        rig_source=args.rig or "built-in rig tomori2013", command=["pamarm", *sys.argv[1:]],
-                        progress=progress)
+                        rig_source=args.rig or "built-in rig tomori2013", command=command_line(),
+                        progress=bar.message, overwrite=args.overwrite)
     except SelectionError as exc:  # the model failed (not the input): status 1, as a failed simulation
+        bar.close()
         sys.stderr.write(f"pamarm: study failed: {exc}\n")
         return 1
-    sys.stdout.write(selected_summary(rep) + "\n")
+    finally:
+        bar.close()
+    if args.json:
+        import json
+
+        s = rep.selection
+        sys.stdout.write(json.dumps({
+            "selected_theta_alpha_deg": s.theta_alpha_deg, "score": float(s.score[s.index]),
+            "weights": [s.weights.speed, s.weights.area],
+            "claims": [{"figure": c.figure, "statement": c.statement, "verdict": c.verdict, "evidence": c.evidence}
+                       for c in rep.claims],
+            "files": [str(f) for f in rep.files], "seconds": rep.seconds}) + "\n")
+    else:
+        sys.stdout.write(selected_summary(rep) + "\n")
     return 0

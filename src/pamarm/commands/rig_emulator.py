@@ -13,12 +13,12 @@ def add_parser(sub) -> None:
         description="Open a pseudo-terminal pair, print the port to connect to (first line on stdout), and serve "
                     "the pamarm serial protocol with the simulated plant in real time, as the rig's firmware "
                     "would. Connect with: pamarm run --backend serial:PORT")
-    add_rig_options(p, controller=False)
+    add_rig_options(p, controller=None)
     from pamarm.commands.run import _finite
 
     p.add_argument("--rate", type=_finite, metavar="HZ", help="sample rate [Hz] (default: 1/controller.sample_period)")
     p.add_argument("--settle", type=_finite, default=0.0, metavar="S",
-                   help="the host's --settle (the emulator's clock of fault times starts at the step)")
+                   help="the host's --settle [s] (the emulator's clock of fault times starts at the step)")
     p.add_argument("--fault", metavar="KIND@S[:VALUE]",
                    help="inject a fault S seconds after the step: dropout, nan, frozen, stale, crc, delay, range, exit")
     p.add_argument("--lockstep", action="store_true",
@@ -28,7 +28,10 @@ def add_parser(sub) -> None:
                    help="request real-time (SCHED_FIFO) scheduling (Linux, needs CAP_SYS_NICE); if refused, say so")
     p.add_argument("--connections", type=int, default=1, metavar="N", help="serve N connections, then exit (default 1)")
     p.add_argument("--wait", type=_positive, default=60.0, metavar="S",
-                   help="give up if no host says HELLO within S seconds (default 60)")
+                   help="give up if no host says HELLO within this time [s] (default 60)")
+    p.add_argument("--json", action="store_true",
+                   help='print the port as {"port": ...} and, at the end, the connections as one JSON object on stdout')
+    p.add_argument("--quiet", action="store_true", help="no line per connection or warnings on stderr (errors still)")
     p.set_defaults(func=run, controller=None, theta_alpha=None)
 
 
@@ -61,22 +64,27 @@ def run(args) -> int:
         from pamarm.runtime.loop import request_realtime
 
         refused = request_realtime()
-        if refused:
+        if refused and not args.quiet:
             sys.stderr.write(f"pamarm rig-emulator: warning: {refused}; running without it\n")
     master, slave = os.openpty()
     tty.setraw(slave)
     tty.setraw(master)
     port = os.ttyname(slave)
-    sys.stdout.write(port + "\n")
+    import json
+
+    sys.stdout.write((json.dumps({"port": port}) if args.json else port) + "\n")
     sys.stdout.flush()
+    ended = []
     link = FdLink(master)
     plant = RealtimePlant(rig, link, fault=fault, lockstep=args.lockstep)
     try:
         for i in range(args.connections):
             why = plant.serve(hello_timeout=args.wait, pre_step=args.settle)
-            sys.stderr.write(f"pamarm rig-emulator: connection {i + 1} ended: {why}"
-                             f"{f'; rig safe state: {plant.safe_entered}' if plant.safe_entered else ''}; "
-                             f"{plant.late_commands} late commands\n")
+            ended.append({"ended": why, "safe_state": plant.safe_entered, "late_commands": plant.late_commands})
+            if not args.quiet:
+                sys.stderr.write(f"pamarm rig-emulator: connection {i + 1} ended: {why}"
+                                 f"{f'; rig safe state: {plant.safe_entered}' if plant.safe_entered else ''}; "
+                                 f"{plant.late_commands} late commands\n")
             plant.safe_entered = None
             plant.late_commands = 0
             if why.startswith("no HELLO"):
@@ -84,4 +92,6 @@ def run(args) -> int:
     finally:
         os.close(master)
         os.close(slave)
+        if args.json:
+            sys.stdout.write(json.dumps({"port": port, "connections": ended}) + "\n")
     return 0

@@ -20,8 +20,11 @@ def add_parser(sub) -> None:
     add_rig_options(p)
     p.add_argument("--rate", type=_finite, metavar="HZ", help="control rate [Hz] (default: 1/controller.sample_period)")
     p.add_argument("--settle", type=_finite, default=0.0, metavar="S",
-                   help="hold the initial pressures this long before the step command (default 0)")
-    p.add_argument("--log", metavar="DIR", help="write run.csv, loop.csv (as the run goes), summary.json, config.toml")
+                   help="hold the initial pressures this long before the step command [s] (default 0)")
+    p.add_argument("--out", "--log", dest="log", metavar="DIR",
+                   help="folder to write run.csv, loop.csv (as the run goes), summary.json and config.toml into "
+                        "(--log is the former name)")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier log in --out")
     p.add_argument("--fault", metavar="KIND@S[:VALUE]",
                    help="sim backend only: the simulated rig injects a fault (dropout, nan, frozen, stale, crc, "
                         "delay, range, exit) S seconds after the step")
@@ -29,6 +32,7 @@ def add_parser(sub) -> None:
                    help="request real-time (SCHED_FIFO) scheduling for the loop and the simulated rig (Linux, needs "
                         "CAP_SYS_NICE); if refused, say so on stderr and run without it")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.add_argument("--quiet", action="store_true", help="no console line or warnings on stderr (errors still)")
     p.set_defaults(func=run)
 
 
@@ -58,11 +62,15 @@ def run(args) -> int:
         raise ParameterError(f"--settle {args.settle:g}: must be in [0, 3600] s")
     fault = Fault.parse(args.fault) if args.fault else None
     log_dir = prepare_dir(args.log) if args.log else None
+    if log_dir is not None and not args.overwrite:
+        from pamarm._files import check_no_output
+
+        check_no_output(log_dir, ("run.csv", "loop.csv", "summary.json", "config.toml"), f"--out {log_dir}")
     realtime = None
     if args.realtime:
         refused = request_realtime()
         realtime = refused is None
-        if refused:
+        if refused and not args.quiet:
             sys.stderr.write(f"pamarm: warning: {refused}; running without it\n")
     backend = open_backend(args.backend, rig, fault=fault, pre_step=args.settle)
     command = ["pamarm", *sys.argv[1:]]
@@ -80,7 +88,7 @@ def run(args) -> int:
             log = RunLog(log_dir, {"backend": backend.name, "law": args.controller or rig.controller.law,
                                    "sample_period_s": period, "settle_s": args.settle, "rig_sha256": rig_hash(rig),
                                    "command": " ".join(command)})
-        progress = console_progress() if sys.stderr.isatty() else None
+        progress = console_progress() if sys.stderr.isatty() and not args.quiet else None
         report = run_loop(rig, backend, law=args.controller, settle=args.settle, log=log, progress=progress)
     finally:
         backend.close()

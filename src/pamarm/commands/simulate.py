@@ -6,15 +6,16 @@ import contextlib
 import json
 import sys
 
-from pamarm.commands.common import add_cost_option, add_rig_options, rig_from_args
+from pamarm.commands.common import (add_cost_option, add_output_options, add_report_options, add_rig_options, prepare,
+                                   rig_from_args)
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="simulate the step response of a rig",
                        description="Simulate the step task of a rig (default: the paper's case) and report metrics.")
     add_rig_options(p)
-    p.add_argument("--out", metavar="DIR", help="write timeseries.csv, metrics.json, config.toml, response.png")
-    p.add_argument("--json", action="store_true", help="print one JSON object of metrics on stdout")
+    add_output_options(p, "timeseries.csv, metrics.json, config.toml and response.png")
+    add_report_options(p, "the metrics, status and provenance")
     p.add_argument("--no-plot", action="store_true", help="with --out, skip response.png")
     add_cost_option(p)
     p.set_defaults(func=run)
@@ -31,9 +32,10 @@ def run(args) -> int:
     command = ["pamarm", *sys.argv[1:]]
     # the folder is opened (created, locked, checked) before the run: an unwritable, busy or too
     # small --out fails before any time is spent, and the files replace the old ones together
-    with result_folder(args.out, command) if args.out else contextlib.nullcontext() as out:
+    with result_folder(args.out, command, overwrite=args.overwrite) if args.out else contextlib.nullcontext() as out:
         if out is not None:
             check_free_space(args.out, need.csv_bytes, out.label)
+        prepare(args, rig)
         try:
             result = simulate(rig)
             code = 0

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
 
-from pamarm.commands.common import add_cost_option, add_rig_options, finite_number, integer, rig_from_args
-
-FILES = ("tune.json", "landscape.csv", "landscape.png")
+from pamarm.commands.common import (add_cost_option, add_output_options, add_parallel_options, add_report_options,
+                                   add_rig_options, command_line, integer, prepare, progress_for, rig_from_args)
+from pamarm.io.studies import TUNE_FILES as FILES
 
 
 def _weights(text: str):
@@ -28,33 +27,56 @@ def _weights(text: str):
 
 
 def add_parser(sub) -> None:
-    from pamarm.control.laws import LAW_IDS
+    from pamarm._laws import free_parameters, law_names
 
+    tunable = tuple(k for k in law_names() if free_parameters(k))
     p = sub.add_parser(
         "tune", help="tune a brake law's free parameter over a scenario set",
         description="Optimise a brake law's free parameter (theta_alpha for the energy law) for a weighted objective "
                     "of brake-off-normalised J_v, J_e and settling time averaged over a scenario set (default: the "
-                    "compare set), by a grid landscape refined with bounded Brent search (scipy.optimize); report "
-                    "the optimum, the landscape and the spread of the per-scenario optima. --target, --stiffness and --load "
-                    "change the rig's own case (the one --paper tunes).")
-    add_rig_options(p, controller=False)
-    p.add_argument("--law", default="energy", choices=tuple(k for k in LAW_IDS if k != "none"),
-                   help="brake law to tune (default: energy)")
-    p.add_argument("--param", metavar="KEY", help="controller key to tune (default: the law's first free parameter)")
+                    "compare set), by a grid landscape refined with bounded Brent search (scipy.optimize), on all "
+                    "local cores; report the optimum, the landscape and the spread of the per-scenario optima. "
+                    "--target, --stiffness and --load change the rig's own case (the one --paper tunes).")
+    add_rig_options(p, controller=None)
+    p.add_argument("--controller", default="energy", choices=tunable, metavar="LAW",
+                   help=f"brake law to tune: {', '.join(tunable)} (default: energy)")
+    p.add_argument("--param", metavar="KEY[=LO:HI]",
+                   help="the law's parameter to tune (default: its first free parameter), as a rig key in SI "
+                        "(controller.dissipation_section=0.05:0.9) or with a unit (theta_alpha_deg=5:50); LO:HI "
+                        "bound the search, in that key's unit (default: the parameter's documented range)")
     p.add_argument("--scenarios", metavar="FILE", help="TOML file of [[scenario]] tables (as for pamarm compare)")
     p.add_argument("--paper", action="store_true", help="tune on the rig's own case (the paper's) only")
     p.add_argument("--weights", type=_weights, default=(1.0, 1.0, 0.0), metavar="WV,WE,WS",
                    help="weights of J_v/off, J_e/off and t_s/off (default 1,1,0)")
     p.add_argument("--points", type=integer(3, 10_000), default=17, metavar="N",
                    help="grid points of the landscape (default 17)")
-    p.add_argument("--lower", type=finite_number, metavar="X",
-                   help="lower bound, in the parameter's display unit (deg for angles)")
-    p.add_argument("--upper", type=finite_number, metavar="X", help="upper bound, in the parameter's display unit")
-    p.add_argument("--out", metavar="DIR", help="write tune.json, landscape.csv and landscape.png")
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
+    add_output_options(p, ", ".join(FILES))
     p.add_argument("--no-plot", action="store_true", help="with --out, skip landscape.png")
+    add_parallel_options(p)
+    add_report_options(p, "the result")
     add_cost_option(p)
     p.set_defaults(func=run)
+
+
+def parse_param(text: str | None):
+    """``KEY`` or ``KEY=LO:HI`` of ``--param`` as (KEY, (LO, HI) or None)."""
+    from pamarm._text import excerpt, parse_float
+    from pamarm.params import ParameterError
+
+    if text is None:
+        return None, None
+    if "=" not in text:
+        return text.strip(), None
+    key, spec = (t.strip() for t in text.split("=", 1))
+    parts = spec.split(":")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        lo, hi = (parse_float(v.strip()) for v in parts)
+    except ValueError:
+        raise ParameterError(f"--param {excerpt(text)}: expected KEY or KEY=LO:HI (the search's bounds in the "
+                             f"key's unit)") from None
+    return key, (lo, hi)
 
 
 def run(args) -> int:
@@ -62,9 +84,12 @@ def run(args) -> int:
 
     from pamarm import cost
     from pamarm._files import OutputFolder
-    from pamarm.study import compare as C
+    from pamarm.api import tune_parameter
     from pamarm.params import ParameterError
+    from pamarm.study import compare as C
 
+    law = args.controller
+    args.controller = None  # the law tuned is the study's; the rig's own law is left alone
     rig = rig_from_args(args)
     if args.paper and args.scenarios:
         raise ParameterError("--paper and --scenarios exclude each other")
@@ -74,42 +99,28 @@ def run(args) -> int:
         scenarios = C.load_scenarios(args.scenarios)
     else:
         scenarios = None
-    fps = C.FREE_PARAMETERS.get(args.law, ())
-    fp = next((p for p in fps if p.key == args.param), fps[0] if fps else None) if fps else None
-    scale = fp.scale if fp is not None else 1.0
-    for name in ("lower", "upper"):
-        v = getattr(args, name)
-        if v is not None and not math.isfinite(v):
-            raise ParameterError(f"--{name} {v}: expected a finite number")
-    lower = args.lower / scale if args.lower is not None else None
-    upper = args.upper / scale if args.upper is not None else None
+    name, bounds = parse_param(args.param)
+    key, lower, upper = tune_parameter(law, name, bounds, "--param", f"--param {args.param}")
     cost.check_rig(rig, allow_large=args.allow_large, what="each run of the tuning")
-    command = ["pamarm", *sys.argv[1:]]
+    command = command_line()
     # the folder is locked and checked before the search, and its files are replaced together at the end
-    with OutputFolder(args.out, FILES, command=command) if args.out else contextlib.nullcontext() as out:
-        return _run(args, rig, scenarios, lower, upper, command, out)
+    with OutputFolder(args.out, FILES, command=command, overwrite=args.overwrite) if args.out \
+            else contextlib.nullcontext() as out:
+        return _run(args, rig, law, key, scenarios, lower, upper, command, out)
 
 
-def _run(args, rig, scenarios, lower, upper, command, out) -> int:
-    from pamarm.commands.compare import progress_printer
-    from pamarm.io.output import json_safe
-    from pamarm.study import compare as C
+def _run(args, rig, law, key, scenarios, lower, upper, command, out) -> int:
+    from pamarm.io.studies import tune_document, write_tuning
     from pamarm.study import tune as T
 
-    result = T.tune(rig, scenarios, args.law, args.param, weights=args.weights, points=args.points, lower=lower,
-                    upper=upper, progress=progress_printer("tune", estimate=True))
-    doc = json_safe(dict(result.to_dict(), command=command))
+    progress = progress_for(args, "tune")
+    prepare(args, rig, progress)
+    with progress:
+        result = T.tune(rig, scenarios, law, key, weights=args.weights, points=args.points, lower=lower,
+                        upper=upper, progress=progress, workers=args.workers, executor=args.executor)
+    doc = tune_document(result, command)
     if out is not None:
-        out.file("tune.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
-        header = [f"{result.parameter.key}_{result.parameter.unit.replace(' ', '').replace('/', '_per_')}",
-                  "set_objective", *[s.name for s in result.scenarios]]
-        rows = [[result.parameter.display(x), result.set_objective[i], *result.landscape[:, i]]
-                for i, x in enumerate(result.grid)]
-        out.file("landscape.csv").write_text(C.csv_text(header, rows), encoding="utf-8")
-        if not args.no_plot:
-            from pamarm.plotting import save_figure
-
-            save_figure(T.landscape_figure(result), out.file("landscape.png"))
+        write_tuning(out, result, doc, plot=not args.no_plot)
     if args.json:
         sys.stdout.write(json.dumps(doc) + "\n")
     else:

@@ -92,10 +92,13 @@ def summary(result, command: list[str] | None = None) -> dict:
     return json_safe(out)
 
 
-def result_folder(out_dir: str | Path, command: list[str] | None = None) -> OutputFolder:
+def result_folder(out_dir: str | Path, command: list[str] | None = None, *, overwrite: bool = False,
+                  label: str | None = None, overwrite_label: str = "--overwrite") -> OutputFolder:
     """The staged output folder of :func:`write_result` (open it before the run, to refuse an
-    unwritable or busy ``--out`` before spending time)."""
-    return OutputFolder(out_dir, RESULT_FILES, command=command, stale=DERIVED_FILES)
+    unwritable or busy ``--out``, or one holding an earlier output without ``overwrite``, before
+    spending time)."""
+    return OutputFolder(out_dir, RESULT_FILES, command=command, stale=DERIVED_FILES, overwrite=overwrite, label=label,
+                        overwrite_label=overwrite_label)
 
 
 def write_result_files(result, folder: OutputFolder, *, command: list[str] | None = None, plot: bool = True) -> None:
@@ -111,9 +114,12 @@ def write_result_files(result, folder: OutputFolder, *, command: list[str] | Non
         save_figure(response_figure(result), folder.file("response.png"))
 
 
-def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, plot: bool = True) -> Path:
+def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, plot: bool = True,
+                 overwrite: bool = False) -> Path:
     """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and ``response.png`` into
-    ``out_dir``, as a whole: the folder holds either its previous set or this one."""
-    with result_folder(out_dir, command) as folder:
+    ``out_dir``, as a whole: the folder holds either its previous set or this one (an earlier
+    output there is replaced only with ``overwrite``)."""
+    with result_folder(out_dir, command, overwrite=overwrite, label=f"out_dir = {str(out_dir)!r}",
+                       overwrite_label="overwrite=True") as folder:
         write_result_files(result, folder, command=command, plot=plot)
     return Path(out_dir)
