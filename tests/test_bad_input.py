@@ -178,11 +178,11 @@ def _argv(case, tmp_path):
         blocker.write_text("keep me\n")
         return ["simulate", "--duration", "0.2", "--out", str(blocker / "sub")], tmp_path / "none"
     if kind == "csvpath":
-        return ["plot", str(tmp_path / payload), "--out", str(out / "panels.png")], out
+        return ["plot", str(tmp_path / payload), "--out", str(out)], out
     if kind == "csv":
         f = tmp_path / "run.csv"
         f.write_bytes(payload if isinstance(payload, bytes) else payload.encode())
-        return ["plot", str(f), "--out", str(out / "panels.png")], out
+        return ["plot", str(f), "--out", str(out)], out
     raise AssertionError(kind)
 
 
@@ -292,6 +292,12 @@ def _rig_with(tmp, text_or_bytes, name="rig.toml"):
     return f
 
 
+def _keep(tmp, name):
+    """No arguments: a file the user keeps, where plot would write its PNG by default."""
+    _rig_with(tmp, NOT_PNG, name)
+    return []
+
+
 def _fifo(tmp, name):
     f = tmp / name
     os.mkfifo(f)  # no writer: reading it would block forever
@@ -319,14 +325,14 @@ HOSTILE = [
      ["--rig /dev/zero", "character device"]),
     ("rig of 5 GiB", lambda t, o: [*SIM, "--rig", str(_sparse(t, "rig.toml", 5 * 2**30)), "--out", str(o)], 2,
      ["--rig", "is 5 GiB, more than the limit of 4 MiB"]),
-    ("CSV is a FIFO", lambda t, o: ["plot", str(_fifo(t, "run.csv")), "--out", str(o / "p.png")], 2,
+    ("CSV is a FIFO", lambda t, o: ["plot", str(_fifo(t, "run.csv")), "--out", str(o)], 2,
      ["run.csv", "FIFO (named pipe)"]),
-    ("CSV is /dev/zero", lambda t, o: ["plot", "/dev/zero", "--out", str(o / "p.png")], 2,
+    ("CSV is /dev/zero", lambda t, o: ["plot", "/dev/zero", "--out", str(o)], 2,
      ["/dev/zero", "character device"]),
-    ("CSV of 300 MiB", lambda t, o: ["plot", str(_sparse(t, "run.csv", 300 * 2**20)), "--out", str(o / "p.png")], 2,
+    ("CSV of 300 MiB", lambda t, o: ["plot", str(_sparse(t, "run.csv", 300 * 2**20)), "--out", str(o)], 2,
      ["run.csv", "300 MiB, more than the limit of 256 MiB", "--max-input-mb"]),
     ("CSV above a lowered limit", lambda t, o: ["plot", str(_sparse(t, "run.csv", 2 * 2**20)), "--max-input-mb", "1",
-                                               "--out", str(o / "p.png")], 2, ["more than the limit of 1 MiB"]),
+                                               "--out", str(o)], 2, ["more than the limit of 1 MiB"]),
     ("experiment is a FIFO", lambda t, o: ["reproduce", "--experiment", str(_fifo(t, "m.csv")), "--out", str(o)], 2,
      ["m.csv", "FIFO"]),
     ("scenarios is a FIFO", lambda t, o: ["compare", "--scenarios", str(_fifo(t, "s.toml")), "--out", str(o)], 2,
@@ -351,10 +357,10 @@ HOSTILE = [
     ("1 MB --set number", lambda t, o: [*SIM, "--set", "sim.dt=" + "1" * 1_000_000, "--out", str(o)], 2,
      ["sim.dt = inf s is not finite"]),
     ("1 MB CSV column name", lambda t, o: ["plot", str(_rig_with(t, "time_s," + "c" * 100_000 + "\n0,1\n", "run.csv")),
-                                          "--out", str(o / "p.png")], 2, ["unknown column", "(100000 characters)"]),
-    ("300-digit count", lambda t, o: [*SWEEP, "--param", "task.load=1:2:1e-300", "--out", str(o / "x.parquet")], 2,
+                                          "--out", str(o)], 2, ["unknown column", "(100000 characters)"]),
+    ("300-digit count", lambda t, o: [*SWEEP, "--param", "task.load=1:2:1e-300", "--out", str(o / "x")], 2,
      ["--param task.load=1:2:1e-300", "1e+300 values", "10,000,000"]),
-    ("step of the smallest float", lambda t, o: [*SWEEP, "--param", "task.load=1:2:5e-324", "--out", str(o / "x.parquet")],
+    ("step of the smallest float", lambda t, o: [*SWEEP, "--param", "task.load=1:2:5e-324", "--out", str(o / "x")],
      2, ["values, more than 10,000,000"]),
     # values in range whose combination cannot run
     ("dt 5e-324", lambda t, o: [*SIM, "--set", "sim.dt=5e-324", "--out", str(o)], 2,
@@ -370,7 +376,7 @@ HOSTILE = [
     ("muscle table of 100000 points", lambda t, o: [*SIM, "--set", "muscle.table_points=100000", "--out", str(o)], 2,
      ["muscle.table_points = 100000", "[50, 10000]"]),
     ("sweep case with dt 1e-9", lambda t, o: [*SWEEP, "--duration", "6", "--param", "sim.dt=2e-4,1e-9",
-                                              "--out", str(o / "x.parquet")], 2,
+                                              "--out", str(o / "x")], 2,
      ["case 1 of the sweep (sim.dt = 1e-09)", "integration steps", "--allow-large"]),
     # integers
     ("seed above 2**63-1", lambda t, o: [*SIM, "--set", "sensors.seed=9223372036854775808", "--out", str(o)], 2,
@@ -382,30 +388,32 @@ HOSTILE = [
     ("duration with a digit separator", lambda t, o: ["simulate", "--duration", "1_0", "--out", str(o)], 2,
      ["--duration", "'1_0'", "expected a number"]),
     ("CSV cell with a digit separator", lambda t, o: [
-        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,1_0\n", "run.csv")), "--out", str(o / "p.png")], 2,
+        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,1_0\n", "run.csv")), "--out", str(o)], 2,
      ["run.csv:3: column theta_deg: '1_0' is not a number"]),
     ("CSV cell in full-width digits", lambda t, o: [
-        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,\uff12\n", "run.csv")), "--out", str(o / "p.png")], 2,
+        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,\uff12\n", "run.csv")), "--out", str(o)], 2,
      ["run.csv:3: column theta_deg", "is not a number"]),
     ("sweep seed -1", lambda t, o: [*SWEEP, "--sample", "task.load=1:2", "--n", "3", "--seed", "-1",
-                                    "--out", str(o / "x.parquet")], 2, ["--seed", "-1", "[0, 9223372036854775807]"]),
-    ("sweep --n 1_0", lambda t, o: [*SWEEP, "--sample", "task.load=1:2", "--n", "1_0", "--out", str(o / "x.parquet")], 2,
+                                    "--out", str(o / "x")], 2, ["--seed", "-1", "[0, 9223372036854775807]"]),
+    ("sweep --n 1_0", lambda t, o: [*SWEEP, "--sample", "task.load=1:2", "--n", "1_0", "--out", str(o / "x")], 2,
      ["--n", "'1_0'"]),
     ("sweep --workers 0", lambda t, o: [*SWEEP, "--param", "task.load=1,2", "--workers", "0",
-                                        "--out", str(o / "x.parquet")], 2, ["--workers", "[1, 100000]"]),
+                                        "--out", str(o / "x")], 2, ["--workers", "[1, 100000]"]),
     ("sweep scheduler garbage", lambda t, o: [*SWEEP, "--param", "task.load=1,2", "--scheduler", "garbage",
-                                              "--out", str(o / "x.parquet")], 2,
+                                              "--out", str(o / "x")], 2,
      ["--scheduler 'garbage'", "HOST:PORT"]),
     # outputs
     ("plot over a file that is not a PNG", lambda t, o: [
-        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,2\n", "run.csv")), "--out", str(_rig_with(t, NOT_PNG, "keep.png"))],
-     2, ["keep.png", "exists and is not a PNG"]),
-    ("plot to a name that is not .png", lambda t, o: [
+        "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,2\n", "run.csv")), *_keep(t, "run.png")],
+     2, ["run.png", "exists", "--overwrite"]),
+    ("plot into a file named as the folder", lambda t, o: [
         "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,2\n", "run.csv")), "--out", str(_rig_with(t, NOT_PNG, "x.txt"))],
-     2, ["x.txt", "ending in .png"]),
+     2, ["x.txt", "is not a folder"]),
     ("plot into a file as a folder", lambda t, o: [
         "plot", str(_rig_with(t, CSV_HEADER + "0,1\n0.1,2\n", "run.csv")),
-        "--out", str(_rig_with(t, NOT_PNG, "afile") / "x.png")], 2, ["afile is not a folder"]),
+        "--out", str(_rig_with(t, NOT_PNG, "afile") / "x")], 2, ["afile", "cannot create the directory"]),
+    ("sweep into a .parquet name", lambda t, o: [*SWEEP, "--param", "task.load=1,2", "--out", str(o / "x.parquet")], 2,
+     ["x.parquet", "--out is the folder", "sweep.parquet"]),
 ]
 
 
@@ -479,6 +487,6 @@ def test_an_unwritable_standard_output_is_one_line(how, status, message, tmp_pat
 
 def test_fifo_inputs_in_a_real_process_do_not_hang(tmp_path):
     fifo = _fifo(tmp_path, "rig.toml")
-    for argv in (["simulate", "--rig", str(fifo)], ["plot", str(fifo), "--out", str(tmp_path / "p.png")]):
+    for argv in (["simulate", "--rig", str(fifo)], ["plot", str(fifo), "--out", str(tmp_path / "p")]):
         r = subprocess.run([sys.executable, "-m", "pamarm.cli", *argv], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and "FIFO" in _one_line(r.stderr)

@@ -88,7 +88,7 @@ def test_cli_compare_writes_tables_and_figures(tmp_path, capsys):
     p = tmp_path / "s.toml"
     p.write_text(SCENARIOS)
     out = tmp_path / "cmp"
-    code = main(["compare", "--scenarios", str(p), "--laws", "skyhook,bangbang", "--no-sweep", "--out", str(out)])
+    code = main(["compare", "--scenarios", str(p), "--controller", "skyhook,bangbang", "--no-sweep", "--out", str(out)])
     assert code == 0
     for name in ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png", "responses.png", "driver.png"):
         assert (out / name).stat().st_size > 0, name
@@ -99,11 +99,11 @@ def test_cli_compare_writes_tables_and_figures(tmp_path, capsys):
     assert len(lines) == 1 + 2 * 4
     assert "| energy |" in (out / "comparison.md").read_text()
     printed = capsys.readouterr()
-    assert "Pareto" in printed.out and "runs (100 %)" in printed.err
+    assert "Pareto" in printed.out and "run/s" in printed.err
 
 
 def test_cli_compare_user_errors_are_one_line(tmp_path, capsys):
-    assert main(["compare", "--laws", "magic"]) == 2
+    assert main(["compare", "--controller", "magic"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown brake law 'magic'" in err[0]
     bad = tmp_path / "bad.toml"
@@ -119,7 +119,7 @@ def test_cli_compare_writes_parquet(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(SCENARIOS)
     out = tmp_path / "cmp"
-    assert main(["compare", "--scenarios", str(p), "--laws", "skyhook", "--no-sweep", "--no-plot", "--out", str(out)]) == 0
+    assert main(["compare", "--scenarios", str(p), "--controller", "skyhook", "--no-sweep", "--no-plot", "--out", str(out)]) == 0
     table = pq.read_table(out / "runs.parquet")
     assert table.num_rows == 2 * 3
     assert set(table.column("law").to_pylist()) == {"none", "energy", "skyhook"}

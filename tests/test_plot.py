@@ -35,8 +35,11 @@ def test_plot_command_draws_the_panels_of_a_simulate_result(runs, tmp_path, caps
     assert capsys.readouterr().out.strip() == str(out)
     w, h = png_size(out.read_bytes())
     assert w > 600 and h > 1000  # five stacked panels
-    assert main(["plot", str(tmp_path / "run"), "--out", str(tmp_path / "p.png")]) == 0
-    assert (tmp_path / "p.png").read_bytes().startswith(PNG)
+    assert main(["plot", str(tmp_path / "run")]) == 2  # the figure is there: replaced only when asked
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert main(["plot", str(tmp_path / "run"), "--overwrite"]) == 0
+    assert main(["plot", str(tmp_path / "run"), "--out", str(tmp_path / "p")]) == 0
+    assert (tmp_path / "p" / "panels.png").read_bytes().startswith(PNG)
 
 
 def test_panels_hold_the_run_signals_with_units(runs, tmp_path):

@@ -203,7 +203,7 @@ def test_studies_run_on_the_presets(preset):
 
 
 def test_compare_runs_on_the_dmsp20_preset(tmp_path, capsys):
-    assert main(["compare", "--rig", "festo_dmsp20", "--laws", "energy,clipped", "--no-sweep", "--json"]) == 0
+    assert main(["compare", "--rig", "festo_dmsp20", "--controller", "energy,clipped", "--no-sweep", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     laws = {s["law"] for s in doc["summary"]}
     assert {"none", "energy", "clipped"} <= laws

@@ -66,13 +66,21 @@ def test_tune_rejects_bad_requests(rig):
 
 def test_cli_tune_writes_result_landscape_and_plot(tmp_path, capsys):
     out = tmp_path / "t"
-    code = main(["tune", "--paper", "--points", "4", "--lower", "15", "--upper", "35", "--out", str(out)])
+    code = main(["tune", "--paper", "--points", "4", "--param", "theta_alpha_deg=15:35", "--out", str(out)])
     assert code == 0
     doc = json.loads((out / "tune.json").read_text())
     assert doc["law"] == "energy" and doc["unit"] == "deg" and 15 - 1e-9 <= doc["optimum"] <= 35 + 1e-9
     assert (out / "landscape.png").stat().st_size > 0
     assert len((out / "landscape.csv").read_text().splitlines()) == 5
     assert "optimum theta_alpha" in capsys.readouterr().out
-    assert main(["tune", "--law", "energy", "--param", "nope"]) == 2
+    assert main(["tune", "--controller", "energy", "--param", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--param nope" in err[0]
+    # the same bounds in SI, under the key's own name: the same landscape
+    again = tmp_path / "t2"
+    assert main(["tune", "--paper", "--points", "4", "--param", f"controller.dissipation_section={15 * DEG!r}:"
+                 f"{35 * DEG!r}", "--out", str(again), "--quiet"]) == 0
+    assert (again / "landscape.csv").read_text() == (out / "landscape.csv").read_text()
+    assert capsys.readouterr().err == ""
+    assert main(["tune", "--paper", "--points", "4", "--out", str(out)]) == 2  # an earlier result is kept
+    assert "pass --overwrite" in capsys.readouterr().err

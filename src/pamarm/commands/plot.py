@@ -84,17 +84,17 @@ def run(args) -> int:
     # of its own, or beside the one CSV
     inside = len(sources) == 1 and single.is_dir() and (out_dir is None or out_dir.resolve() == single.resolve())
     if inside:
-        target = single / FIGURE
+        figure_path = single / FIGURE
         access = OutputFolder(single, [FIGURE], add=True, label=printable(str(single), 200), overwrite=args.overwrite)
     elif out_dir is not None:
         if any(src.is_dir() and src.resolve() == out_dir.resolve() for src in sources):
             raise OutputError(f"--out {printable(str(out_dir), 200)}: is one of the runs; an overlay of several runs "
                               f"goes into a folder of its own")
-        target = out_dir / FIGURE
+        figure_path = out_dir / FIGURE
         access = OutputFolder(out_dir, [FIGURE], overwrite=args.overwrite)
     else:
-        target = single.with_suffix(".png")
-        _check_png(target, printable(str(target), 200), args.overwrite)
+        figure_path = single.with_suffix(".png")
+        _check_png(figure_path, printable(str(figure_path), 200), args.overwrite)
         access = contextlib.nullcontext()
     with access as folder:
         runs, target_rad = [], None
@@ -118,10 +118,10 @@ def run(args) -> int:
         if folder is not None:
             folder.file(FIGURE).write_bytes(png)
         else:
-            remove_stale_temporaries(target.parent, [target.name])
-            atomic_write_bytes(target, png)
+            remove_stale_temporaries(figure_path.parent, [figure_path.name])
+            atomic_write_bytes(figure_path, png)
     if args.json:
-        sys.stdout.write(json.dumps({"figure": str(target), "runs": [str(s) for s in sources]}) + "\n")
+        sys.stdout.write(json.dumps({"figure": str(figure_path), "runs": [str(s) for s in sources]}) + "\n")
     else:
-        sys.stdout.write(f"{printable(str(target))}\n")
+        sys.stdout.write(f"{printable(str(figure_path))}\n")
     return 0
