@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench docs clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "pamarm needs Python 3.11 or newer"'
@@ -14,7 +14,11 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/pamarm reproduce --out results
+	$(VENV)/bin/pamarm reproduce --out results --overwrite
+
+# the documentation site into site/, with the tutorials run (tests/test_docs.py builds it strictly)
+docs: $(STAMP)
+	PAMARM_DOCS_EXECUTE=true $(VENV)/bin/mkdocs build --strict
 
 test: $(STAMP)
 	$(PY) -m pytest -q
@@ -25,4 +29,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/monte_carlo.py --cases 1000 10000
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results site .pytest_cache
