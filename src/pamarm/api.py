@@ -523,6 +523,10 @@ def tune_parameter(law: str, param: str | None, bounds, param_label: str, bounds
     if scale is None:  # the parameter's display unit (deg for angles)
         fp = next(p for p in fps if p.key == key)
         scale = 1.0 / fp.scale
+    else:
+        from pamarm._keys import check_plausible
+
+        check_plausible(typed, [lo, hi], f"{bounds_label}")
     return key, lo * scale, hi * scale
 
 

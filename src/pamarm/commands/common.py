@@ -46,7 +46,7 @@ def add_input_limit_option(p: argparse.ArgumentParser) -> None:
     from pamarm._files import CSV_FILE_LIMIT
 
     p.add_argument("--max-input-mb", type=integer(1, 1_000_000), default=CSV_FILE_LIMIT // 2**20, metavar="MIB",
-                   help=f"largest measured-run CSV to read, in MiB (default {CSV_FILE_LIMIT // 2**20})")
+                   help=f"largest measured-run CSV to read [MiB] (default {CSV_FILE_LIMIT // 2**20})")
 
 
 def input_limit(args) -> int:

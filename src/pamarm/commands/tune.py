@@ -46,7 +46,7 @@ def add_parser(sub) -> None:
                         "bound the search, in that key's unit (default: the parameter's documented range)")
     p.add_argument("--scenarios", metavar="FILE", help="TOML file of [[scenario]] tables (as for pamarm compare)")
     p.add_argument("--paper", action="store_true", help="tune on the rig's own case (the paper's) only")
-    p.add_argument("--weights", type=_weights, default=(1.0, 1.0, 0.0), metavar="WV,WE,WS",
+    p.add_argument("--weights", type=_weights, default=(1.0, 1.0, 0.0), metavar="W_V,W_E,W_S",
                    help="weights of J_v/off, J_e/off and t_s/off (default 1,1,0)")
     p.add_argument("--points", type=integer(3, 10_000), default=17, metavar="N",
                    help="grid points of the landscape (default 17)")

@@ -37,6 +37,8 @@ def prepare_dir(path: str | Path, files=()) -> Path:
     is writable and that none of ``files`` in it is in the way (a folder of that name, say), so that
     a run cannot fail half-way through writing and leave old and new files mixed."""
     p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"--out {p}: exists and is not a folder (--out is the folder the files go into)")
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
