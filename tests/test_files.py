@@ -101,7 +101,7 @@ def _hidden(folder):
 
 
 def _write(folder, files, **kw):
-    with F.OutputFolder(folder, ["a.txt", "b.txt", "c.txt"], **kw) as out:
+    with F.OutputFolder(folder, ["a.txt", "b.txt", "c.txt"], overwrite=True, **kw) as out:
         for name, text in files.items():
             out.file(name).write_text(text)
 
@@ -124,14 +124,31 @@ def test_a_failure_before_the_commit_leaves_the_old_set_and_no_staging(tmp_path)
     _write(folder, {"a.txt": "1a", "b.txt": "1b"})
     before = _visible(folder)
     with pytest.raises(RuntimeError):
-        with F.OutputFolder(folder, ["a.txt", "b.txt"]) as out:
+        with F.OutputFolder(folder, ["a.txt", "b.txt"], overwrite=True) as out:
             out.file("a.txt").write_text("2a")
             raise RuntimeError("the study failed half-way")
     assert _visible(folder) == before and _hidden(folder) == [F.MANIFEST]
     with pytest.raises(F.OutputError, match=r"cannot be written \(No space left on device\); the folder keeps its previous files"):
-        with F.OutputFolder(folder, ["a.txt"]) as out:
+        with F.OutputFolder(folder, ["a.txt"], overwrite=True) as out:
             raise OSError(28, "No space left on device")
     assert _visible(folder) == before
+
+
+def test_an_earlier_set_or_file_is_replaced_only_with_overwrite(tmp_path):
+    folder = tmp_path / "out"
+    _write(folder, {"a.txt": "1a"}, command=["pamarm", "first"])
+    with pytest.raises(F.OutputError, match=r"holds the output of an earlier run \(pamarm first\); pass --overwrite"):
+        F.OutputFolder(folder, ["a.txt", "b.txt"]).open()
+    loose = tmp_path / "loose"
+    loose.mkdir()
+    (loose / "b.txt").write_text("the user's")
+    (loose / "notes.txt").write_text("kept")
+    with pytest.raises(F.OutputError, match="b.txt exists there; pass overwrite=True"):
+        F.OutputFolder(loose, ["a.txt", "b.txt"], overwrite_label="overwrite=True").open()
+    with F.OutputFolder(loose, ["a.txt"]) as out:  # only other files there: nothing is replaced
+        out.file("a.txt").write_text("new")
+    assert _visible(loose) == {"a.txt": "new", "b.txt": "the user's", "notes.txt": "kept"}
+    assert _visible(folder) == {"a.txt": "1a"}
 
 
 def test_adding_to_a_set_keeps_its_run_and_a_new_set_removes_the_addition(tmp_path):
@@ -143,7 +160,7 @@ def test_adding_to_a_set_keeps_its_run_and_a_new_set_removes_the_addition(tmp_pa
         out.file("panel.txt").write_text("drawn from run 1")
     m = F.verify_folder(folder)
     assert m["run"] == run and sorted(m["files"]) == ["a.txt", "panel.txt"]
-    with F.OutputFolder(folder, ["a.txt"], stale=["panel.txt"]) as out:
+    with F.OutputFolder(folder, ["a.txt"], stale=["panel.txt"], overwrite=True) as out:
         out.file("a.txt").write_text("2")
     assert _visible(folder) == {"a.txt": "2"}  # the old panel would describe the old run
 
@@ -155,7 +172,7 @@ def test_a_second_writer_is_told_which_process_holds_the_folder(tmp_path):
             F.OutputFolder(folder, ["a.txt"]).open()
     msg = str(exc.value)
     assert f"in use by process {os.getpid()} (" in msg and "\n" not in msg, msg  # its pid and command line
-    with F.OutputFolder(folder, ["a.txt"]) as out:  # released: free again
+    with F.OutputFolder(folder, ["a.txt"], overwrite=True) as out:  # released: free again
         out.file("a.txt").write_text("x")
 
 
@@ -173,7 +190,7 @@ _KILLED_WRITER = textwrap.dedent("""
                 os._exit(9)  # as kill -9: no clean-up of any kind
         return real_replace(a, b)
     os.replace = replace
-    with F.OutputFolder(folder, ["a.txt", "b.txt", "c.txt"]) as out:
+    with F.OutputFolder(folder, ["a.txt", "b.txt", "c.txt"], overwrite=True) as out:
         for name in ("a.txt", "b.txt", "c.txt"):
             out.file(name).write_text("2" + name[0])
             if stop_at == "writing" and name == "b.txt":

@@ -125,7 +125,8 @@ def _simulate_consistent(folder: Path, i):
 
 def test_simulate_out_killed_at_random_moments(tmp_path, rng):
     folder = tmp_path / "run"
-    _kill_cycle(folder, lambda i: ["simulate", "--duration", "1", "--load", str(LOADS[i]), "--out", str(folder)],
+    _kill_cycle(folder, lambda i: ["simulate", "--duration", "1", "--load", str(LOADS[i]), "--out", str(folder),
+                                  "--overwrite"],
                 _simulate_consistent, rng, kills=2)
 
 
@@ -138,7 +139,7 @@ def test_a_kill_inside_the_commit_is_completed_by_the_next_command(tmp_path):
             "def replace(a, b):\n    if F.COMMIT in str(a):\n        os._exit(9)\n    return real(a, b)\n"
             "os.replace = replace\nfrom pamarm.cli import main\nmain(sys.argv[1:])\n")
     r = subprocess.run([sys.executable, "-c", code, "simulate", "--duration", "0.5", "--load", "7", "--out",
-                        str(folder), "--no-plot"], capture_output=True, text=True, timeout=300)
+                        str(folder), "--no-plot", "--overwrite"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 9, r.stderr
     assert (folder / F.COMMIT).is_dir()
     with pytest.raises(F.OutputError, match="unfinished commit"):
@@ -162,7 +163,7 @@ def _reproduce_consistent(folder: Path, i):
         assert rig.task.load == LOADS[i]
 
 
-REPRODUCE = ["reproduce", "--duration", "1", "--no-sensitivity", "--quiet"]
+REPRODUCE = ["reproduce", "--duration", "1", "--no-sensitivity", "--quiet", "--overwrite"]
 
 
 def test_reproduce_killed_at_random_moments(tmp_path, rng):
@@ -192,8 +193,8 @@ def test_compare_killed_at_random_moments(tmp_path, rng):
     def argv(i):
         sc = tmp_path / f"scenarios{i}.toml"
         sc.write_text(SCENARIO.format(LOADS[i]))
-        return ["compare", "--scenarios", str(sc), "--laws", "energy", "--no-sweep", "--duration", "1",
-                "--out", str(folder)]
+        return ["compare", "--scenarios", str(sc), "--controller", "energy", "--no-sweep", "--duration", "1",
+                "--out", str(folder), "--overwrite"]
 
     _kill_cycle(folder, argv, _compare_consistent, rng, kills=2)
 
@@ -251,12 +252,13 @@ def test_a_full_disk_leaves_the_previous_set(small_disk):
     # a sweep: the table is never half written; what was finished stays for the resume
     filler.unlink()
     _fill(small_disk, leave=20_000)
-    table = small_disk / "mc.parquet"
+    table = small_disk / "mc" / "sweep.parquet"
     r = subprocess.run([*PAMARM, "sweep", "--duration", "0.3", "--sample", "task.load=4:12", "--n", "400",
-                        "--chunk-size", "2", "--workers", "1", "--quiet", "--out", str(table)], capture_output=True,
+                        "--chunk-size", "2", "--workers", "1", "--quiet", "--out", str(table.parent)], capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "No space left" in r.stderr, r.stderr
-    assert not table.exists() and not [p for p in small_disk.iterdir() if p.name.endswith(".tmp")]
+    assert not table.exists()
+    assert not table.parent.exists() or not [p for p in table.parent.iterdir() if p.name.endswith(".tmp")]
     for p in W.parts_dir(table).glob("*.parquet"):
         assert W.read_fingerprint(p) is not None, p
 
@@ -293,11 +295,11 @@ SWEEP = ["sweep", "--duration", "1", "--sample", "task.load=4:12", "--sample", "
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to find the worker processes")
 @pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 def test_sweep_killed_at_a_random_moment_leaves_no_worker_and_resumes(tmp_path, rng, how):
-    out = tmp_path / "mc.parquet"
+    out = tmp_path / "mc" / "sweep.parquet"
     parts = W.parts_dir(out)
     log = tmp_path / "stderr.txt"  # a file, not a pipe: a worker left alive would hold a pipe open
     with open(log, "wb") as err_file:
-        proc = subprocess.Popen([*PAMARM, *SWEEP, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=err_file)
+        proc = subprocess.Popen([*PAMARM, *SWEEP, "--out", str(out.parent)], stdout=subprocess.DEVNULL, stderr=err_file)
     workers: set[int] = set()
     try:
         deadline = time.monotonic() + 300
@@ -329,19 +331,19 @@ def test_sweep_killed_at_a_random_moment_leaves_no_worker_and_resumes(tmp_path, 
     assert not out.exists() or pq.read_table(out).num_rows == 1000
     for p in parts.glob("*.parquet"):  # every part left is whole (it has its fingerprint)
         assert W.read_fingerprint(p) is not None, p
-    r = subprocess.run([*PAMARM, *SWEEP, "--out", str(out)], capture_output=True, text=True, timeout=600)
+    r = subprocess.run([*PAMARM, *SWEEP, "--out", str(out.parent)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert pq.read_table(out).num_rows == 1000 and not parts.exists()
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    assert not [p for p in out.parent.iterdir() if p.name.endswith(".tmp")]
 
 
 def test_two_sweeps_into_one_output(tmp_path, capsys):
     """While a sweep runs, a second one into the same --out (the same arguments, forced with
     --overwrite, or other arguments) is refused at once, naming the first; once the first has
     stopped, the lock is free again."""
-    out = tmp_path / "mc.parquet"
+    out = tmp_path / "mc" / "sweep.parquet"
     argv = ["sweep", "--duration", "1", "--sample", "task.load=4:12", "--n", "20000", "--chunk-size", "50", "--quiet",
-            "--out", str(out)]
+            "--out", str(out.parent)]
     first = subprocess.Popen([*PAMARM, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 300

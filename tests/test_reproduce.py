@@ -290,7 +290,7 @@ def cli(*args):
 def test_cli_progress_quiet_and_errors(tmp_path):
     p = cli("reproduce", "--no-sensitivity", "--weights", "1,0", "--out", str(tmp_path / "r"))
     assert p.returncode == 0, p.stderr
-    assert "pamarm reproduce: sweep: 51/51 cases" in p.stderr and "done in" in p.stderr
+    assert "reproduce: sweep: " in p.stderr and "51/51 [" in p.stderr and "pamarm reproduce: done in" in p.stderr
     assert p.stdout.startswith("selected theta_alpha = ")
     rows = read_sweep(tmp_path / "r")
     jv = [num(r["speed_integral_rad"]) for r in rows]

@@ -61,6 +61,6 @@ def test_a_rig_log_is_a_measured_run_that_plot_and_reproduce_read(tmp_path):
     assert run.time[0] == 0.0 and run.time[-1] == np.float64(0.5)
     assert run.metadata.get("backend") == "sim:lockstep"
     q = subprocess.run([sys.executable, "-m", "pamarm.cli", "plot", str(tmp_path / "log" / "run.csv"), "--out",
-                        str(tmp_path / "panels.png")], capture_output=True, text=True, timeout=120)
+                        str(tmp_path / "fig")], capture_output=True, text=True, timeout=120)
     assert q.returncode == 0, q.stderr
-    assert (tmp_path / "panels.png").stat().st_size > 10_000
+    assert (tmp_path / "fig" / "panels.png").stat().st_size > 10_000

@@ -22,7 +22,8 @@ SHORT = ["--duration", "0.3"]
 
 
 def _table(path):
-    return pq.read_table(path)
+    """The table of a sweep's --out folder."""
+    return pq.read_table(path / "sweep.parquet" if path.is_dir() else path)
 
 
 def _nan_safe(v):
@@ -67,7 +68,7 @@ def test_random_designs_fill_the_box_and_are_seeded(design):
 
 
 def test_rows_equal_single_simulations_and_failures_are_recorded(tmp_path, capsys):
-    out = tmp_path / "s.parquet"
+    out = tmp_path / "s"
     code = main(["sweep", *SHORT, "--param", "task.load=6,9.6", "--param", "brake.coil_time_constant=0.01,-1",
                  "--param", "pneumatics.sonic_conductance=4e-9,1e-5",
                  "--set", "sim.dt=0.001", "--theta-alpha", "20", "--controller", "energy", "--out", str(out), "--workers", "1", "--json"])
@@ -77,14 +78,14 @@ def test_rows_equal_single_simulations_and_failures_are_recorded(tmp_path, capsy
     assert [r["case"] for r in t] == list(range(8)) and report["cases"] == 8
     rig = load_rig(overrides=["sim.duration=0.3", f"controller.dissipation_section={20.0 * np.pi / 180.0!r}"])
     for r in t:
-        if r["brake.coil_time_constant"] < 0:
+        if r["brake.coil_time_constant_s"] < 0:
             assert r["status"] == "invalid" and "brake.coil_time_constant" in r["message"]
             assert all(np.isnan(r[k]) for k in METRIC_KEYS)
             continue
-        if r["pneumatics.sonic_conductance"] == 1e-5:  # the explicit pressure update is unstable here
+        if r["pneumatics.sonic_conductance_m3_per_s_pa"] == 1e-5:  # the explicit pressure update is unstable here
             assert r["status"] != "ok" and "stopped" in r["message"], r
             continue
-        ref = simulate(rig.replace(task={"load": r["task.load"]}, brake={"coil_time_constant": r["brake.coil_time_constant"]},
+        ref = simulate(rig.replace(task={"load": r["task.load_n"]}, brake={"coil_time_constant": r["brake.coil_time_constant_s"]},
                                    sim={"dt": 0.001}))
         assert r["status"] == "ok" and r["message"] == ""
         for k in METRIC_KEYS:
@@ -97,35 +98,35 @@ def test_identical_tables_whatever_workers_or_executor(tmp_path):
             "--n", "12", "--seed", "3", "--chunk-size", "2", "--series", "theta", "--series-every", "50", "--quiet"]
     tables = []
     for extra in (["--workers", "1"], ["--workers", "2"], ["--workers", "2", "--executor", "threads"]):
-        out = tmp_path / f"{'_'.join(extra)}.parquet"
+        out = tmp_path / f"{'_'.join(extra)}"
         assert main([*args, "--out", str(out), *extra]) == 0
         tables.append(_table(out))
     assert tables[0].num_rows == 12
     assert all(same_table(t, tables[0]) for t in tables[1:])
-    series = tables[0].column("series_theta").to_pylist()
+    series = tables[0].column("series_theta_rad").to_pylist()
     assert len(series[0]) == 7  # 301 control samples, every 50th
-    assert not (tmp_path / "--workers_1.parquet.parts").exists()  # parts removed once assembled
+    assert not (tmp_path / "--workers_1" / "sweep.parquet.parts").exists()  # parts removed once assembled
 
 
 def test_progress_with_rate_and_eta_on_stderr(tmp_path, capsys):
-    assert main(["sweep", *SHORT, "--param", "task.load=5:8:1", "--out", str(tmp_path / "p.parquet"),
+    assert main(["sweep", *SHORT, "--param", "task.load=5:8:1", "--out", str(tmp_path / "p"),
                  "--workers", "1", "--chunk-size", "1"]) == 0
     err = capsys.readouterr().err
     assert "4/4" in err and "run/s" in err and "<00:00" in err  # tqdm: count, rate and remaining time
 
 
 def test_user_errors_exit_2_with_one_line(tmp_path, capsys):
-    out = tmp_path / "e.parquet"
+    out = tmp_path / "e"
     for argv in (["--param", "brake.nope=1"], ["--sample", "task.load=1:2"], [],
                  ["--param", "task.load=1,2", "--scheduler", "tcp://127.0.0.1:9"]):
         assert main(["sweep", *SHORT, *argv, "--out", str(out), "--quiet"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("pamarm: error:"), err
-    assert not out.exists()
+    assert not (out / "sweep.parquet").exists() and not (out / "sweep.parquet.parts").exists()
 
 
 def test_rerun_is_a_no_op_and_other_arguments_are_refused(tmp_path, capsys):
-    out = tmp_path / "r.parquet"
+    out = tmp_path / "r"
     base = ["sweep", *SHORT, "--param", "task.load=6,7", "--out", str(out), "--workers", "1", "--quiet", "--json"]
     assert main(base) == 0
     first = _table(out)
@@ -136,15 +137,15 @@ def test_rerun_is_a_no_op_and_other_arguments_are_refused(tmp_path, capsys):
     assert main([*base[:4], "task.load=6,8", *base[5:]]) == 2
     assert "--overwrite" in capsys.readouterr().err
     assert main([*base[:4], "task.load=6,8", *base[5:], "--overwrite"]) == 0
-    assert _table(out).column("task.load").to_pylist() == [6.0, 8.0]
+    assert _table(out).column("task.load_n").to_pylist() == [6.0, 8.0]
 
 
 def test_resume_after_sigkill_gives_the_uninterrupted_table(tmp_path):
     args = [sys.executable, "-m", "pamarm.cli", "sweep", "--duration", "1.0", "--sample", "task.load=4:12",
             "--sample", "brake.coil_time_constant=0.005:0.04", "--n", "96", "--seed", "11", "--chunk-size", "2",
             "--workers", "2", "--quiet", "--json"]
-    out = tmp_path / "killed.parquet"
-    parts = W.parts_dir(out)
+    out = tmp_path / "killed"
+    parts = W.parts_dir(out / "sweep.parquet")
     proc = subprocess.Popen([*args, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True)
     try:
@@ -160,12 +161,12 @@ def test_resume_after_sigkill_gives_the_uninterrupted_table(tmp_path):
         except ProcessLookupError:
             pass
     done_before = len(list(parts.glob("chunk-*.parquet")))
-    assert proc.returncode == -signal.SIGKILL and not out.exists() and 4 <= done_before < 48
+    assert proc.returncode == -signal.SIGKILL and not (out / "sweep.parquet").exists() and 4 <= done_before < 48
     resumed = subprocess.run([*args, "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     report = json.loads(resumed.stdout)
     assert report["resumed_cases"] >= 2 * done_before and report["computed_cases"] == 96 - report["resumed_cases"]
-    clean = tmp_path / "clean.parquet"
+    clean = tmp_path / "clean"
     subprocess.run([*args[:-4], "--workers", "1", "--quiet", "--out", str(clean)], check=True, capture_output=True,
                    timeout=300)
     a, b = _table(out), _table(clean)
@@ -185,8 +186,8 @@ def test_case_rig_equals_rig_replace_and_validates(rig):
 
 
 def test_ctrl_c_stops_cleanly_and_keeps_the_finished_chunks(tmp_path):
-    out = tmp_path / "i.parquet"
-    parts = W.parts_dir(out)
+    out = tmp_path / "i"
+    parts = W.parts_dir(out / "sweep.parquet")
     proc = subprocess.Popen([sys.executable, "-m", "pamarm.cli", "sweep", "--duration", "1.0", "--sample",
                              "task.load=4:12", "--n", "2000", "--chunk-size", "2", "--workers", "2", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
@@ -203,14 +204,14 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_chunks(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130
     assert err.strip().splitlines()[-1].endswith("run the same command again to resume")
-    assert "Traceback" not in err and not out.exists()
+    assert "Traceback" not in err and not (out / "sweep.parquet").exists()
     assert len(list(parts.glob("chunk-*.parquet"))) >= 2
 
 
 def test_the_rigs_integrator_runs_every_case(tmp_path, capsys):
     """sim.integrator = reference is honoured per case (and its refusal of the current driver is a
     recorded invalid case), not silently replaced by the fixed-step kernel."""
-    out = tmp_path / "r.parquet"
+    out = tmp_path / "r"
     code = main(["sweep", "--duration", "0.05", "--set", "sim.integrator=reference", "--set", "sim.reference_rtol=1e-6",
                  "--param", "brake.driver=voltage,current", "--out", str(out), "--workers", "1", "--json"])
     assert code == 0
