@@ -41,6 +41,9 @@ __all__ = ["load_rig", "simulate", "sweep", "compare", "tune", "reproduce"]
 DEG = math.pi / 180.0
 RigLike = Union[Rig, str, os.PathLike, None]
 Overrides = Union[Mapping[str, Any], None]
+#: A scenario set: None (the default set), a TOML file of [[scenario]] tables, or scenarios as
+#: mappings (name, load_n, target_deg, stiffness_nm_per_deg) or ``pamarm.study.compare.Scenario``.
+Scenarios = Union[str, os.PathLike, Sequence[Any], None]
 
 #: The command line's options and the keyword arguments that mean the same, for the messages of
 #: the library's own checks (written for the command line) when they reach a Python caller.
@@ -334,7 +337,7 @@ def _bar(desc: str, progress: bool):
     return Progress(desc, notebook=True, prefix="")
 
 
-def _scenarios(scenarios) -> list | None:
+def _scenarios(scenarios: Scenarios) -> list | None:
     """None (the default set), a scenario file's path, or a list of Scenario or mappings with
     name, load_n, target_deg and stiffness_nm_per_deg."""
     from pamarm.study import compare as C
@@ -364,7 +367,7 @@ def _scenarios(scenarios) -> list | None:
     return out
 
 
-def compare(rig: RigLike = None, *, laws: Sequence[str] | None = None, scenarios=None, sweep: bool = True,
+def compare(rig: RigLike = None, *, laws: Sequence[str] | None = None, scenarios: Scenarios = None, sweep: bool = True,
             target_deg: float | None = None, stiffness_nm_per_deg: float | None = None, load_n: float | None = None,
             duration_s: float | None = None, overrides: Overrides = None, out: str | os.PathLike | None = None,
             overwrite: bool = False, plot: bool = True, workers: int | None = None, executor: str = "processes",
@@ -432,7 +435,7 @@ def _folder(out, overwrite: bool, what: str):
 
 
 def tune(rig: RigLike = None, *, law: str = "energy", param: str | None = None,
-         bounds: tuple[float, float] | None = None, scenarios=None, paper: bool = False,
+         bounds: tuple[float, float] | None = None, scenarios: Scenarios = None, paper: bool = False,
          weights: tuple[float, float, float] = (1.0, 1.0, 0.0), points: int = 17, target_deg: float | None = None,
          stiffness_nm_per_deg: float | None = None, load_n: float | None = None, duration_s: float | None = None,
          overrides: Overrides = None, out: str | os.PathLike | None = None, overwrite: bool = False,
