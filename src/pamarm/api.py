@@ -1,22 +1,24 @@
 """The Python API: everything the command line does, in a few obvious lines.
 
->>> import pamarm
->>> result = pamarm.simulate(theta_alpha_deg=20)            # the paper's case, the energy law
->>> result.metrics["speed_integral_rad"], result.status     # doctest: +SKIP
->>> df = result.to_pandas()                                 # the CSV's columns and units
+```python
+import pamarm
+result = pamarm.simulate(theta_alpha_deg=20)            # the paper's case, the energy law
+result.metrics["speed_integral_rad"], result.status
+df = result.to_pandas()                                 # the CSV's columns and units
+```
 
 Each function is a thin face over the library (``pamarm.io.config``, ``pamarm.sim.engine``,
 ``pamarm.study``): the task options are named as on the command line, with their unit in the
 name (``theta_alpha_deg``, ``target_deg``, ``stiffness_nm_per_deg``, ``load_n``, ``duration_s``),
 and any rig parameter is set in SI units through ``overrides``, a mapping such as
 ``{"brake.coil_time_constant": 0.005}`` (a key may also carry a unit suffix:
-``{"controller.dissipation_section_deg": 20}``). A ``rig`` is a :class:`pamarm.params.Rig`, the
+``{"controller.dissipation_section_deg": 20}``). A ``rig`` is a `pamarm.params.Rig`, the
 path of a rig file (or of a folder holding ``rig.toml``), a shipped rig's name (``"tomori2013"``,
 ``"festo_dmsp20"``, ``"mckibben_lab"``) or None (the paper's rig).
 
-Bad arguments raise :class:`ValueError` (a :class:`pamarm.params.ParameterError`) naming the
+Bad arguments raise `ValueError` (a [`pamarm.params.ParameterError`][pamarm.params.ParameterError]) naming the
 keyword argument and what is allowed; a run that fails raises
-:class:`pamarm.sim.engine.SimulationError` unless ``throw=False``.
+[`pamarm.sim.engine.SimulationError`][pamarm.sim.engine.SimulationError] unless ``throw=False``.
 """
 
 from __future__ import annotations
@@ -167,7 +169,9 @@ def load_rig(path: str | os.PathLike | None = None, *, overrides: Overrides = No
     The task options (``law``, ``theta_alpha_deg``, ``target_deg``, ``stiffness_nm_per_deg``,
     ``load_n``, ``duration_s``) are applied last, as on the command line.
 
-    >>> rig = pamarm.load_rig("festo_dmsp20", load_n=20, overrides={"brake.coil_time_constant": 0.01})
+    ```python
+    rig = pamarm.load_rig("festo_dmsp20", load_n=20, overrides={"brake.coil_time_constant": 0.01})
+    ```
     """
     if path is not None and not isinstance(path, (str, os.PathLike)):
         raise ParameterError(f"path = {path!r}: expected the path of a rig file or a shipped rig's name")
@@ -182,14 +186,16 @@ def simulate(rig: RigLike = None, *, law: str | None = None, theta_alpha_deg: fl
              allow_large: bool = False) -> "SimulationResult":
     """Simulate the rig's step task; as ``pamarm simulate``.
 
-    Returns a :class:`~pamarm.sim.result.SimulationResult`: ``result["theta"]`` (SI signals by
+    Returns a [`SimulationResult`][pamarm.sim.result.SimulationResult]: ``result["theta"]`` (SI signals by
     name), ``result.metrics`` (the ``--json`` keys), ``result.status``, ``.to_pandas()``
     (the columns and units of ``timeseries.csv``) and ``.plot()``. A run that stops on a
-    non-finite state or a violated bound raises :class:`~pamarm.sim.engine.SimulationError`
+    non-finite state or a violated bound raises [`SimulationError`][pamarm.sim.engine.SimulationError]
     (its ``.result`` holds what was computed) unless ``throw=False``. A run above the cost limits
     (``docs/files_and_limits.md``) needs ``allow_large=True``.
 
-    >>> r = pamarm.simulate(law="skyhook", overrides={"controller.skyhook_damping": 0.4})
+    ```python
+    r = pamarm.simulate(law="skyhook", overrides={"controller.skyhook_damping": 0.4})
+    ```
     """
     from pamarm import cost
     from pamarm.sim.engine import simulate as _simulate
@@ -242,12 +248,14 @@ def sweep(rig: RigLike = None, *, grid: Mapping[str, Any] | None = None,
     (``theta_alpha_deg``, ``task.load_n``). The other options set the base rig.
 
     The cases run on ``workers`` local processes (or threads), or on a Dask ``scheduler``.
-    Returns a :class:`~pamarm.results.SweepResult` (``.to_pandas()``, ``.plot()``); with ``out``
+    Returns a [`SweepResult`][pamarm.results.SweepResult] (``.to_pandas()``, ``.plot()``); with ``out``
     (a folder) the table is also kept as ``out/sweep.parquet``, and an interrupted sweep resumes
     when called again with the same arguments. A sweep in which every case is invalid raises
-    :class:`~pamarm.params.ParameterError` (its ``.result`` holds the table).
+    [`ParameterError`][pamarm.params.ParameterError] (its ``.result`` holds the table).
 
-    >>> table = pamarm.sweep(grid={"theta_alpha_deg": [10, 20, 30]}, duration_s=2).to_pandas()
+    ```python
+    table = pamarm.sweep(grid={"theta_alpha_deg": [10, 20, 30]}, duration_s=2).to_pandas()
+    ```
     """
     from pamarm.results import SweepResult
     from pamarm.study import sweep as W
@@ -381,7 +389,7 @@ def compare(rig: RigLike = None, *, laws: Sequence[str] | None = None, scenarios
     ``stiffness_nm_per_deg``. ``sweep=False`` runs each law at the rig's setting only. With
     ``out`` (a folder) the files of ``pamarm compare --out`` are written too.
 
-    Returns a :class:`~pamarm.results.CompareResult` (``.to_pandas()``: every run; ``.summary()``,
+    Returns a [`CompareResult`][pamarm.results.CompareResult] (``.to_pandas()``: every run; ``.summary()``,
     ``.best()``, ``.findings``, ``.plot()``: the Pareto figure).
     """
     from pamarm import _laws, cost
@@ -447,10 +455,10 @@ def tune(rig: RigLike = None, *, law: str = "energy", param: str | None = None,
     (``"controller.dissipation_section"``) or with a unit (``"theta_alpha_deg"``); ``bounds``:
     (lower, upper) in that name's unit (default: the parameter's documented range). The
     objective is ``weights[0] J_v/off + weights[1] J_e/off + weights[2] t_s/off`` averaged over
-    the scenarios (as for :func:`compare`; ``paper=True``: the rig's own case only), searched on a
+    the scenarios (as for `compare`; ``paper=True``: the rig's own case only), searched on a
     grid of ``points`` and refined by bounded Brent search.
 
-    Returns a :class:`~pamarm.results.TuneResult` (``.optimum`` in the parameter's display unit,
+    Returns a [`TuneResult`][pamarm.results.TuneResult] (``.optimum`` in the parameter's display unit,
     ``.to_pandas()``: the landscape, ``.plot()``).
     """
     from pamarm import _laws, cost
@@ -544,7 +552,7 @@ def reproduce(rig: RigLike = None, *, out: str | os.PathLike | None = None, over
 
     ``weights``: (w_v, w_e) of the selection score; ``experiment``: a measured-run CSV to compare
     (Fig 10). With ``out`` (a folder) the figures, tables and report are written there; without,
-    nothing is written. Returns a :class:`~pamarm.results.ReproduceResult` (``.selected_deg``,
+    nothing is written. Returns a [`ReproduceResult`][pamarm.results.ReproduceResult] (``.selected_deg``,
     ``.claims_table()``, ``.to_pandas()``: the sweep, ``.plot()``: Fig 9).
     """
     from pamarm import cost

@@ -1,7 +1,7 @@
-"""Result objects of the Python API (:mod:`pamarm.api`): each wraps what a study computed and
+"""Result objects of the Python API (`pamarm.api`): each wraps what a study computed and
 offers ``.to_pandas()``, ``.plot()``, a one-line ``repr`` and an HTML view for notebooks.
 
-The run's own result, :class:`pamarm.sim.result.SimulationResult`, has the same methods.
+The run's own result, [`pamarm.sim.result.SimulationResult`][pamarm.sim.result.SimulationResult], has the same methods.
 Figures are returned detached from pyplot (they display once in a notebook, and are saved with
 ``fig.savefig(...)``).
 """
@@ -126,7 +126,7 @@ class SweepResult:
 
 
 class CompareResult:
-    """A comparison of brake laws (``raw``: :class:`pamarm.study.compare.Comparison`)."""
+    """A comparison of brake laws (``raw``: `pamarm.study.compare.Comparison`)."""
 
     def __init__(self, raw, rig):
         self.raw = raw
@@ -194,7 +194,7 @@ class CompareResult:
 
 
 class TuneResult:
-    """A tuning (``raw``: :class:`pamarm.study.tune.TuneResult`); values in the parameter's display
+    """A tuning (``raw``: `pamarm.study.tune.TuneResult`); values in the parameter's display
     unit (deg for angles)."""
 
     def __init__(self, raw):
@@ -214,7 +214,7 @@ class TuneResult:
 
     @property
     def optimum(self) -> float:
-        """The set optimum, in :attr:`unit`."""
+        """The set optimum, in `unit`."""
         return float(self.raw.parameter.display(self.raw.optimum))
 
     @property
@@ -223,11 +223,11 @@ class TuneResult:
 
     @property
     def default(self) -> float:
-        """The rig's own value, in :attr:`unit`."""
+        """The rig's own value, in `unit`."""
         return float(self.raw.parameter.display(self.raw.default))
 
     def spread(self) -> dict[str, float]:
-        """Median, mean, std, min and max of the per-scenario optima, in :attr:`unit`."""
+        """Median, mean, std, min and max of the per-scenario optima, in `unit`."""
         return self.raw.spread()
 
     def to_dict(self) -> dict:
@@ -264,7 +264,7 @@ class TuneResult:
 
 
 class ReproduceResult:
-    """The paper's study (``raw``: :class:`pamarm.study.reproduce.Reproduction`): the theta_alpha
+    """The paper's study (``raw``: `pamarm.study.reproduce.Reproduction`): the theta_alpha
     sweep, the selection, the paper's claims with verdicts, and the files written (none without
     ``out``)."""
 

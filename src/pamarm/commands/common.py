@@ -62,13 +62,19 @@ def add_cost_option(p: argparse.ArgumentParser) -> None:
                         f"{cost.MAX_MEMORY_BYTES // 2**30} GiB (or half the machine's memory) for its signals")
 
 
+def add_rig_file_option(p: argparse.ArgumentParser) -> None:
+    from pamarm.io.config import builtin_rigs
+
+    p.add_argument("--rig", metavar="FILE", help=f"rig file, folder holding rig.toml, or a shipped rig's name "
+                                             f"({', '.join(builtin_rigs())}; default: tomori2013)")
+
+
 def add_rig_options(p: argparse.ArgumentParser, *, controller: str | None = "one") -> None:
     """The rig and task options. ``controller``: ``"one"`` (``--controller LAW`` and
     ``--theta-alpha``), ``"list"`` (``--controller LAW[,LAW...]``, repeatable) or None."""
     from pamarm._laws import law_names
 
-    p.add_argument("--rig", metavar="FILE", help="rig file, folder holding rig.toml, or a shipped rig's name (tomori2013, "
-                                             "festo_dmsp20, mckibben_lab; default: tomori2013)")
+    add_rig_file_option(p)
     if controller == "one":
         p.add_argument("--controller", choices=law_names(), metavar="LAW",
                        help=f"brake law: {', '.join(law_names())} (default: the rig's)")

@@ -10,7 +10,7 @@ import re
 import sys
 from pathlib import Path
 
-from pamarm.commands.common import add_report_options
+from pamarm.commands.common import add_report_options, add_rig_file_option
 
 DEG = 180.0 / math.pi
 #: A parameter row of a rig README: | `key` | value | unit | allowed | source | note |
@@ -26,8 +26,7 @@ def add_parser(sub) -> None:
                     "SI unit, allowed range or choices, the rig's value (also in degrees for angles), its source "
                     "(from the README beside the rig file: paper, reconstruction, assumption, ...) and meaning.")
     p.add_argument("key", nargs="?", metavar="KEY", help="a key, a section, a task option or a pattern (default: all)")
-    p.add_argument("--rig", metavar="FILE", help="rig file, folder holding rig.toml, or a shipped rig's name (tomori2013, "
-                                             "festo_dmsp20, mckibben_lab; default: tomori2013)")
+    add_rig_file_option(p)
     add_report_options(p, "the parameters")
     p.set_defaults(func=run)
 

@@ -17,7 +17,7 @@ class SimulationResult:
     """A run: ``data`` is (samples × signals), time-major; ``result["theta"]`` is one signal (SI).
 
     ``status`` is ``"ok"`` or the name of what stopped the run (``message`` says it in words);
-    ``metrics`` maps :data:`pamarm.metrics.METRIC_KEYS` to floats (NaN when undefined, e.g. a run
+    ``metrics`` maps `pamarm.metrics.METRIC_KEYS` to floats (NaN when undefined, e.g. a run
     that never settles); ``rig`` is the full parameter set that produced it, so it can be rerun.
     """
 
