@@ -1,0 +1,57 @@
+"""compare and tune on every core: one parallel map on the sweep's executors, whose results do
+not depend on the number of workers or on the executor."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from pamarm.study import compare as C
+from pamarm.study import tune as T
+from pamarm.study.parallel import map_runs
+
+
+def _pid_and_square(x):
+    return os.getpid(), x * x
+
+
+def test_map_runs_keeps_the_order_and_uses_other_processes():
+    items = list(range(40))
+    for workers, executor in ((1, "processes"), (2, "processes"), (2, "threads")):
+        seen = []
+        out = map_runs(_pid_and_square, items, workers=workers, executor=executor,
+                       progress=lambda done, total: seen.append((done, total)))
+        assert [v for _, v in out] == [x * x for x in items]
+        assert seen[-1] == (40, 40) and all(b == 40 for _, b in seen)
+        pids = {p for p, _ in out}
+        if workers == 2 and executor == "processes" and (os.cpu_count() or 1) > 1:
+            assert len(pids - {os.getpid()}) >= 1  # the first item runs here, the rest in worker processes
+        else:
+            assert pids == {os.getpid()}
+
+
+@pytest.fixture(scope="module")
+def short(rig):
+    return rig.replace(sim={"duration": 0.5})
+
+
+def test_compare_is_the_same_on_one_core_or_two(short):
+    scenarios = C.default_scenarios(short)[:3]
+    a = C.compare(short, scenarios, ["skyhook", "bangbang"], workers=1)
+    b = C.compare(short, scenarios, ["skyhook", "bangbang"], workers=2)
+    c = C.compare(short, scenarios, ["skyhook", "bangbang"], workers=2, executor="threads")
+
+    def rows(x):
+        return [[(k, "nan" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()] for r in x.runs]
+
+    assert rows(a) == rows(b) == rows(c) and len(a.runs) > 30
+
+
+def test_tune_is_the_same_on_one_core_or_two(short):
+    scenarios = C.default_scenarios(short)[:3]
+    a = T.tune(short, scenarios, "energy", points=5, workers=1)
+    b = T.tune(short, scenarios, "energy", points=5, workers=2)
+    assert a.optimum == b.optimum and a.optimum_objective == b.optimum_objective
+    assert np.array_equal(a.landscape, b.landscape, equal_nan=True)
+    assert np.array_equal(a.scenario_optima, b.scenario_optima) and a.evaluations == b.evaluations
