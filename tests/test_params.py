@@ -102,3 +102,44 @@ def test_task_must_be_an_upward_step_of_whole_control_samples(rig):
     with pytest.raises(ParameterError, match=r"sim.duration = 1.2345 s must be a whole multiple"):
         rig.replace(sim={"duration": 1.2345})
     assert rig.replace(sim={"duration": 1.234}).sim.duration == 1.234
+
+
+def test_params_lists_every_parameter_with_unit_range_value_and_source(capsys):
+    import dataclasses
+    import json
+
+    from pamarm.cli import main
+    from pamarm.params import SECTIONS
+
+    assert main(["params", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    keys = [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls)]
+    assert [r["key"] for r in rows] == keys
+    rig = load_rig()
+    for r in rows:
+        section, name = r["key"].split(".")
+        assert r["allowed"] and r["doc"]
+        value = getattr(getattr(rig, section), name)
+        if value is None or value == ():  # a key of another muscle model
+            assert r["value"] is None
+            continue
+        assert r["source"], f"{r['key']}: no source from the rig's README"
+        assert r["value"] == (list(value) if isinstance(value, tuple) else value)
+    by_key = {r["key"]: r for r in rows}
+    assert by_key["controller.dissipation_section"]["value_deg"] == pytest.approx(30.0)
+    assert by_key["pneumatics.sonic_conductance"]["source"] == "calibrated assumption"
+    assert by_key["task.load"]["unit"] == "N" and by_key["task.load"]["allowed"] == "[0, 1000] N"
+
+
+@pytest.mark.parametrize("key,expected", [("brake", 15), ("theta_alpha_deg", 1), ("brake.max_torque", 1),
+                                          ("*time_constant", 2)])
+def test_params_key_selects(key, expected, capsys):
+    import json
+
+    from pamarm.cli import main
+
+    assert main(["params", key, "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == expected
+    assert main(["params", "brake.nope"]) == 2
+    assert "unknown key brake.nope" in capsys.readouterr().err

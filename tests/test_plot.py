@@ -1,3 +1,4 @@
+import json
 import math
 import subprocess
 import sys
@@ -129,3 +130,23 @@ def test_fig10_and_fig11_show_what_they_say(runs, tmp_path):
     assert fig.axes[0].get_ylabel() == "energy [J]"
     w, h = png_size(F.figure_png(fig))
     assert w > 600 and h > 300
+
+
+def test_plot_overlays_several_runs_in_one_colour_each(runs, tmp_path, capsys):
+    write_result(runs[30.0], tmp_path / "energy", plot=False)
+    write_result(runs[0.0], tmp_path / "none", plot=False)
+    assert main(["plot", str(tmp_path / "energy"), str(tmp_path / "none")]) == 2  # where would it go?
+    assert "--out: needed to overlay 2 runs" in capsys.readouterr().err
+    assert main(["plot", str(tmp_path / "energy"), str(tmp_path / "none"), "--out", str(tmp_path / "energy")]) == 2
+    capsys.readouterr()
+    assert main(["plot", str(tmp_path / "energy"), str(tmp_path / "none" / "timeseries.csv"), "--out",
+                 str(tmp_path / "both"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["figure"] == str(tmp_path / "both" / "panels.png") and len(doc["runs"]) == 2
+    assert png_size((tmp_path / "both" / "panels.png").read_bytes())[1] > 1000
+    # the figure itself: each run's angle in its own colour, the same data as the runs
+    fig = F.overlay_figure([("energy", runs[30.0]), ("none", runs[0.0])], target_rad=runs[30.0].rig.task.target)
+    angle = [ln for ln in fig.axes[0].get_lines() if ln.get_label().endswith("joint angle")]
+    assert len(angle) == 2 and angle[0].get_color() != angle[1].get_color()
+    np.testing.assert_allclose(angle[1].get_ydata(), runs[0.0]["theta"] / DEG, rtol=1e-12)
+    F._plt().close(fig)
