@@ -99,7 +99,7 @@ def _readme_python():
 def test_readme_is_a_front_page_under_10_kb():
     text = (ROOT / "README.md").read_text()
     assert len(text.encode()) < 10_000
-    assert text.splitlines()[2:4] == ["make demo    # creates .venv, installs pamarm, reproduces the paper's study "
+    assert text.splitlines()[3:5] == ["make demo    # creates .venv, installs pamarm, reproduces the paper's study "
                                       "(figures, report) into results/",
                                       "make test    # same set-up, then the whole test suite"]
     for page in re.findall(r"\]\((docs/[^)#]+)", text):
