@@ -18,7 +18,7 @@ demo: $(STAMP)
 
 # the documentation site into site/, with the tutorials run (tests/test_docs.py builds it strictly)
 docs: $(STAMP)
-	PAMARM_DOCS_EXECUTE=true $(VENV)/bin/mkdocs build --strict
+	NO_MKDOCS_2_WARNING=1 PAMARM_DOCS_EXECUTE=true $(VENV)/bin/mkdocs build --strict
 
 test: $(STAMP)
 	$(PY) -m pytest -q

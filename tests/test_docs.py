@@ -33,6 +33,7 @@ def test_every_page_is_in_the_nav():
 
 def test_site_builds_in_strict_mode(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "PAMARM_DOCS_EXECUTE"}
+    env["NO_MKDOCS_2_WARNING"] = "1"
     start = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
                        cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
@@ -70,7 +71,7 @@ def test_a_broken_link_fails_the_strict_build(tmp_path):
     page.write_text(page.read_text() + "\nSee [the missing page](no_such_page.md).\n")
     r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
                        cwd=copy, capture_output=True, text=True, timeout=600,
-                       env=dict(os.environ, PYTHONPATH=str(ROOT / "src")))
+                       env=dict(os.environ, PYTHONPATH=str(ROOT / "src"), NO_MKDOCS_2_WARNING="1"))
     assert r.returncode != 0 and "no_such_page.md" in r.stderr
 
 

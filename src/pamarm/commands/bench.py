@@ -12,7 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from pamarm.commands.common import add_report_options, add_rig_options, rig_from_args
+from pamarm.commands.common import add_report_options, add_rig_options, prepare, progress_for, rig_from_args
 
 #: The Monte Carlo of the sweep figure: four rig keys drawn by Latin hypercube (SI).
 SWEEP_SAMPLES = (
@@ -42,14 +42,17 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-_QUIET = False
+#: The command's progress: one bar over the four measurements, each named as it starts.
+_PROGRESS = None
+MEASUREMENTS = 4
 
 
 def _say(msg: str) -> None:
-    if _QUIET:
+    if _PROGRESS is None:
         return
-    sys.stderr.write(f"pamarm bench: {msg}\n")
-    sys.stderr.flush()
+    _PROGRESS(_PROGRESS.done, MEASUREMENTS)
+    _PROGRESS.note(msg)
+    _PROGRESS.done += 1
 
 
 def _check_counts(args) -> None:
@@ -144,12 +147,24 @@ def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir:
 
 
 def run(args) -> int:
-    from pamarm.study.sweep import default_workers
-
-    global _QUIET
-    _QUIET = args.quiet
+    global _PROGRESS
     _check_counts(args)
     rig = rig_from_args(args)
+    _PROGRESS = progress_for(args, "bench", unit="measurement")
+    _PROGRESS.done = 0
+    prepare(args, rig, _PROGRESS)
+    try:
+        fig = _measure(args, rig)
+        _PROGRESS(MEASUREMENTS, MEASUREMENTS)
+    finally:
+        _PROGRESS.close()
+        _PROGRESS = None
+    return _report(args, fig)
+
+
+def _measure(args, rig) -> dict:
+    from pamarm.study.sweep import default_workers
+
     rig_args = _rig_cli_args(args)
     fig: dict = {"cores": default_workers(), "cpu_count": os.cpu_count(), "duration_s": rig.sim.duration,
                  "dt_s": rig.sim.dt}
@@ -165,6 +180,10 @@ def run(args) -> int:
         _say(f"sweep: {args.sweep_cases} Monte Carlo cases")
         fig.update(measure_sweep(rig_args, args.sweep_cases, args.workers, Path(tmp)))
     fig["targets"] = TARGETS
+    return fig
+
+
+def _report(args, fig: dict) -> int:
     if args.json:
         sys.stdout.write(json.dumps(fig) + "\n")
         return 0
