@@ -32,9 +32,15 @@ class Progress:
         self._phase = None
 
     def _tqdm(self):
-        if self.notebook:
-            from tqdm.auto import tqdm
-        else:
+        tqdm = None
+        if self.notebook:  # a widget in a notebook, where ipywidgets is there (else the text bar)
+            try:
+                import ipywidgets  # noqa: F401
+
+                from tqdm.auto import tqdm
+            except ImportError:
+                tqdm = None
+        if tqdm is None:
             from tqdm import tqdm
         tqdm.monitor_interval = 0  # no monitor thread (worker processes are forked)
         return tqdm

@@ -16,7 +16,9 @@ and any rig parameter is set in SI units through ``overrides``, a mapping such a
 path of a rig file (or of a folder holding ``rig.toml``), a shipped rig's name (``"tomori2013"``,
 ``"festo_dmsp20"``, ``"mckibben_lab"``) or None (the paper's rig).
 
-Bad arguments raise `ValueError` (a [`pamarm.params.ParameterError`][pamarm.params.ParameterError]) naming the
+The first run on a machine compiles the simulation kernel (20 s to a minute, once; it is
+cached): a line on stderr says so. Bad arguments raise `ValueError` (a
+[`pamarm.params.ParameterError`][pamarm.params.ParameterError]) naming the
 keyword argument and what is allowed; a run that fails raises
 [`pamarm.sim.engine.SimulationError`][pamarm.sim.engine.SimulationError] unless ``throw=False``.
 """
@@ -200,10 +202,13 @@ def simulate(rig: RigLike = None, *, law: str | None = None, theta_alpha_deg: fl
     from pamarm import cost
     from pamarm.sim.engine import simulate as _simulate
 
+    from pamarm._progress import prepare_kernel
+
     r = _task_rig(rig, law=law, theta_alpha_deg=theta_alpha_deg, target_deg=target_deg,
                   stiffness_nm_per_deg=stiffness_nm_per_deg, load_n=load_n, duration_s=duration_s, overrides=overrides)
     with _python_errors():
         cost.check_rig(r, allow_large=allow_large)
+        prepare_kernel(r)  # the first run on a machine compiles the kernel: said on stderr, once
         return _simulate(r, throw=throw)
 
 
@@ -301,7 +306,7 @@ def sweep(rig: RigLike = None, *, grid: Mapping[str, Any] | None = None,
         from pamarm._progress import prepare_kernel
 
         if scheduler is None:
-            prepare_kernel(base, quiet=not progress)
+            prepare_kernel(base)
         with tempfile.TemporaryDirectory(prefix="pamarm-sweep-") if out is None else contextlib.nullcontext() as tmp:
             folder = Path(tmp) if out is None else _out_folder(out)
             table_path = folder / "sweep.parquet"
@@ -412,7 +417,7 @@ def compare(rig: RigLike = None, *, laws: Sequence[str] | None = None, scenarios
     with _python_errors(), _folder(out, overwrite, "compare") as folder:
         from pamarm._progress import prepare_kernel
 
-        prepare_kernel(r, quiet=not progress)
+        prepare_kernel(r)
         bar = _bar("compare", progress)
         try:
             result = C.compare(r, sc, laws, sweep=sweep, progress=bar, workers=workers, executor=executor)
@@ -491,7 +496,7 @@ def tune(rig: RigLike = None, *, law: str = "energy", param: str | None = None,
     with _python_errors({"--param": "param"}), _folder(out, overwrite, "tune") as folder:
         from pamarm._progress import prepare_kernel
 
-        prepare_kernel(r, quiet=not progress)
+        prepare_kernel(r)
         bar = _bar("tune", progress)
         try:
             result = T.tune(r, sc, law, key, weights=w, points=points, lower=lower, upper=upper, progress=bar,
