@@ -115,3 +115,28 @@ def test_readme_python_example_is_the_api_and_runs(tmp_path, monkeypatch):
     scope: dict = {}
     exec(compile(blocks[0], "README.md", "exec"), scope)
     assert scope["result"].ok
+
+
+def test_every_command_line_in_the_docs_parses():
+    """The examples in the README and the site use today's options (a renamed option fails here)."""
+    import shlex
+
+    from pamarm.cli import build_parser
+
+    parser = build_parser()
+    pages = [ROOT / "README.md", *DOCS.rglob("*.md"), *(ROOT / "src" / "pamarm" / "rigs").rglob("README.md"),
+             ROOT / "benchmarks" / "README.md"]
+    checked = 0
+    for page in pages:
+        for block in re.findall(r"```[a-z]*\n(.*?)```", page.read_text(), flags=re.S):
+            for line in block.replace("\\\n", " ").splitlines():
+                for command in line.split(" #")[0].split("&&"):
+                    command = command.strip().rstrip("&").strip()
+                    if not command.startswith("pamarm "):
+                        continue
+                    try:
+                        parser.parse_args(shlex.split(command)[1:])
+                    except SystemExit:
+                        pytest.fail(f"{page.relative_to(ROOT)}: {command!r} does not parse")
+                    checked += 1
+    assert checked >= 40
