@@ -19,7 +19,7 @@ from pamarm import __version__
 from pamarm.params import PamarmError
 
 COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator", "muscle",
-            "explore")
+            "params", "explore")
 #: argparse quotes what was typed (``invalid choice: '...'``): at most this much of a message
 MESSAGE_CHARS = 800
 

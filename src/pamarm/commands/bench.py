@@ -12,7 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from pamarm.commands.common import add_rig_options, rig_from_args
+from pamarm.commands.common import add_report_options, add_rig_options, prepare, progress_for, rig_from_args
 
 #: The Monte Carlo of the sweep figure: four rig keys drawn by Latin hypercube (SI).
 SWEEP_SAMPLES = (
@@ -38,13 +38,21 @@ def add_parser(sub) -> None:
     p.add_argument("--cold-repeat", type=int, default=3, metavar="N", help="cold simulate processes (default 3)")
     p.add_argument("--sweep-cases", type=int, default=1000, metavar="N", help="cases of the sweep figure (default 1000)")
     p.add_argument("--workers", type=int, metavar="N", help="sweep workers (default: all usable cores)")
-    p.add_argument("--json", action="store_true", help="print one JSON object of the figures on stdout")
+    add_report_options(p, "the figures")
     p.set_defaults(func=run)
 
 
+#: The command's progress: one bar over the four measurements, each named as it starts.
+_PROGRESS = None
+MEASUREMENTS = 4
+
+
 def _say(msg: str) -> None:
-    sys.stderr.write(f"bench: {msg}\n")
-    sys.stderr.flush()
+    if _PROGRESS is None:
+        return
+    _PROGRESS(_PROGRESS.done, MEASUREMENTS)
+    _PROGRESS.note(msg)
+    _PROGRESS.done += 1
 
 
 def _check_counts(args) -> None:
@@ -122,7 +130,7 @@ def measure_cold(rig_args: list[str], repeat: int, workdir: Path) -> float:
 def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir: Path) -> dict:
     """Throughput and peak memory of a Monte Carlo sweep in its own process."""
     cmd = [sys.executable, "-m", "pamarm.cli", "sweep", *rig_args, "--n", str(cases), "--seed", "0",
-           "--out", str(workdir / "sweep.parquet"), "--quiet", "--json"]
+           "--out", str(workdir / "sweep"), "--quiet", "--json"]
     for s in SWEEP_SAMPLES:
         cmd += ["--sample", s]
     if workers:
@@ -139,10 +147,24 @@ def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir:
 
 
 def run(args) -> int:
-    from pamarm.study.sweep import default_workers
-
+    global _PROGRESS
     _check_counts(args)
     rig = rig_from_args(args)
+    _PROGRESS = progress_for(args, "bench", unit="measurement")
+    _PROGRESS.done = 0
+    prepare(args, rig, _PROGRESS)
+    try:
+        fig = _measure(args, rig)
+        _PROGRESS(MEASUREMENTS, MEASUREMENTS)
+    finally:
+        _PROGRESS.close()
+        _PROGRESS = None
+    return _report(args, fig)
+
+
+def _measure(args, rig) -> dict:
+    from pamarm.study.sweep import default_workers
+
     rig_args = _rig_cli_args(args)
     fig: dict = {"cores": default_workers(), "cpu_count": os.cpu_count(), "duration_s": rig.sim.duration,
                  "dt_s": rig.sim.dt}
@@ -158,6 +180,10 @@ def run(args) -> int:
         _say(f"sweep: {args.sweep_cases} Monte Carlo cases")
         fig.update(measure_sweep(rig_args, args.sweep_cases, args.workers, Path(tmp)))
     fig["targets"] = TARGETS
+    return fig
+
+
+def _report(args, fig: dict) -> int:
     if args.json:
         sys.stdout.write(json.dumps(fig) + "\n")
         return 0
