@@ -182,3 +182,25 @@ def test_missing_panel_says_what_to_install(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "panel", None)  # import panel now fails
     err = _one_line_exit_2(["explore", "--no-browser"], capsys)
     assert "pip install 'pamarm[explore]'" in err
+
+
+def test_json_prints_the_address_as_one_object_and_quiet_silences_the_notices(tmp_path):
+    """`pamarm explore --json --quiet`: one JSON object with the live address on stdout, nothing on stderr."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    p = subprocess.Popen([sys.executable, "-m", "pamarm", "explore", "--no-browser", "--port", "0", "--json", "--quiet"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stdout.readline()
+        info = json.loads(line)
+        assert info["address"] == "127.0.0.1" and info["url"] == f"http://127.0.0.1:{info['port']}/"
+        with urllib.request.urlopen(info["url"], timeout=60) as page:
+            assert page.status == 200
+    finally:
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    assert out == "" and err == ""

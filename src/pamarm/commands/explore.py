@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from pamarm.commands.common import add_report_options
+
 
 def _port(text: str) -> int:
     try:
@@ -23,10 +25,11 @@ def add_parser(sub) -> None:
                     "parameters are controls, and every change re-simulates the step response at once. "
                     "Needs the explore extra: pip install 'pamarm[explore]'.")
     p.add_argument("--rig", metavar="FILE", help="rig file (default: the built-in rig tomori2013)")
-    p.add_argument("--port", type=_port, default=5006, metavar="P", help="port to serve on (default 5006; 0: any free port)")
+    p.add_argument("--port", type=_port, default=5006, metavar="PORT", help="port to serve on (default 5006; 0: any free port)")
     p.add_argument("--address", default="127.0.0.1", metavar="HOST",
                    help="address to bind (default 127.0.0.1: this computer only)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser; only print the address")
+    add_report_options(p, "the address served ({\"url\", \"address\", \"port\"}) once the page is live")
     p.set_defaults(func=run)
 
 
@@ -34,7 +37,9 @@ def run(args) -> int:
     from pamarm.explore.server import serve
 
     def say(line: str) -> None:
-        sys.stderr.write(line + "\n")
-        sys.stderr.flush()
+        if not args.quiet:
+            sys.stderr.write(line + "\n")
+            sys.stderr.flush()
 
-    return serve(args.rig, port=args.port, address=args.address, open_browser=not args.no_browser, say=say)
+    return serve(args.rig, port=args.port, address=args.address, open_browser=not args.no_browser, say=say,
+                 as_json=args.json)

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import errno
+import json
 import socket
 import sys
 import webbrowser
 from typing import Callable
+from urllib.parse import urlsplit
 
 from pamarm.io.config import load_rig
 from pamarm.params import PamarmError
@@ -99,11 +101,15 @@ def build_server(rig_path: str | None, *, port: int = 5006, address: str = "127.
 
 
 def serve(rig_path: str | None, *, port: int = 5006, address: str = "127.0.0.1", open_browser: bool = True,
-          say: Callable[[str], None] = lambda line: None) -> int:
-    """Serve the explorer until interrupted; print its address on stdout."""
+          say: Callable[[str], None] = lambda line: None, as_json: bool = False) -> int:
+    """Serve the explorer until interrupted; print its address on stdout (as one JSON object
+    ``{"url", "address", "port"}`` with ``as_json``)."""
     server, url = build_server(rig_path, port=port, address=address, say=say)
     server.start()
-    sys.stdout.write(f"pamarm explore: serving {url} (Ctrl-C stops)\n")
+    if as_json:
+        sys.stdout.write(json.dumps({"url": url, "address": address, "port": urlsplit(url).port}) + "\n")
+    else:
+        sys.stdout.write(f"pamarm explore: serving {url} (Ctrl-C stops)\n")
     sys.stdout.flush()
     if open_browser:
         try:
