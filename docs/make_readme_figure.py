@@ -1,6 +1,5 @@
 """Regenerate docs/step_response.png (the README's figure) from two `pamarm simulate` runs."""
 
-import math
 from pathlib import Path
 
 import matplotlib
@@ -10,15 +9,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from pamarm.io.config import load_rig  # noqa: E402
 from pamarm.sim.engine import simulate  # noqa: E402
+from pamarm.units import DEG_PER_RAD  # noqa: E402
 
-DEG = 180 / math.pi
 rig = load_rig()
 fig, ax = plt.subplots(figsize=(7.5, 3.6))
 for law, label in (("none", "no brake (brake fitted, off)"), ("energy", "energy law, theta_alpha = 30 deg")):
     r = simulate(rig, law=law)
-    ax.plot(r.time, r["theta"] * DEG, label=label)
-ax.axhline(rig.task.target * DEG, color="k", ls="--", lw=1, label="desired angle")
-ax.axhspan((rig.task.target - rig.controller.dissipation_section) * DEG, rig.task.target * DEG, color="C1",
+    ax.plot(r.time, r["theta"] * DEG_PER_RAD, label=label)
+ax.axhline(rig.task.target * DEG_PER_RAD, color="k", ls="--", lw=1, label="desired angle")
+ax.axhspan((rig.task.target - rig.controller.dissipation_section) * DEG_PER_RAD, rig.task.target * DEG_PER_RAD, color="C1",
            alpha=0.1, label="dissipation section")
 ax.set_xlabel("time [s]")
 ax.set_ylabel("joint angle [deg]")

@@ -93,7 +93,7 @@ CORPUS = [
     ("binary file", "rig", b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR", ["not a text file"]),
     ("NUL byte in text", "rig", RIG_TEXT.replace("[sim]", "[sim]\x00", 1), ["not a text file", "NUL"]),
     ("not UTF-8", "rig", RIG_TEXT.encode() + b"\n# \xff\xfe\n", ["not a text file", "UTF-8"]),
-    ("invalid TOML", "rig", RIG_TEXT.replace("dt = 0.0002", "dt = = 0.0002"), ["not valid TOML", "line"]),
+    ("invalid TOML", "rig", RIG_TEXT.replace("dt = 0.001 ", "dt = = 0.001 "), ["not valid TOML", "line"]),
     ("duplicate key", "rig", _add("sim", "dt = 0.0001"), ["not valid TOML"]),
     ("no such file", "path", "missing.toml", ["--rig", "missing.toml", "no such file"]),
     ("a directory", "path", ".", ["--rig", "is a directory", "rig.toml file"]),

@@ -7,8 +7,8 @@ import pytest
 
 from pamarm.cli import main
 
-KEYS = ("single_run_ms", "solve_ivp_ms", "speedup_vs_solve_ivp", "cold_simulate_s", "sweep_runs_per_s",
-        "sweep_peak_mb", "cores")
+KEYS = ("single_run_ms", "single_simulate_ms", "solve_ivp_ms", "speedup_vs_solve_ivp", "cold_simulate_s",
+        "process_start_s", "sweep_runs_per_s", "sweep_runs_per_s_per_core", "sweep_peak_mb", "cores")
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +17,7 @@ def figures(tmp_path_factory):
     import sys
 
     proc = subprocess.run([sys.executable, "-m", "pamarm.cli", "bench", "--json", "--duration", "0.2", "--repeat", "3",
-                           "--cold-repeat", "1", "--sweep-cases", "6", "--workers", "2"],
+                           "--cold-repeat", "1", "--sweep-cases", "6", "--workers", "2", "--no-first-run"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout), proc.stderr
@@ -28,7 +28,8 @@ def test_bench_json_has_every_figure_and_they_agree(figures):
     for k in KEYS:
         assert k in fig and fig[k] > 0, k
     assert fig["cores"] == len(os.sched_getaffinity(0))
-    assert fig["steps"] == 1000 and fig["duration_s"] == 0.2  # 0.2 s at dt 0.2 ms
+    assert fig["steps"] == 200 and fig["duration_s"] == 0.2 and fig["scheme"] == "midpoint"  # 0.2 s at dt 1 ms
+    assert "first_run_s" not in fig  # --no-first-run
     assert fig["speedup_vs_solve_ivp"] == pytest.approx(fig["solve_ivp_ms"] / fig["single_run_ms"], rel=1e-12)
     assert fig["single_run_ms"] <= fig["single_run_median_ms"]
     assert fig["single_run_ms"] < fig["single_simulate_ms"]  # the kernel is part of the whole call
@@ -36,7 +37,8 @@ def test_bench_json_has_every_figure_and_they_agree(figures):
     assert fig["sweep_cases"] == 6 and fig["sweep_ok"] == 6 and fig["sweep_workers"] == 2
     assert fig["sweep_peak_mb"] > 20  # at least the interpreter with numpy and numba
     assert fig["sweep_runs_per_s"] == pytest.approx(6 / fig["sweep_seconds"], rel=1e-6)
-    for stage in ("warm kernel", "solve_ivp", "cold", "sweep"):  # progress on stderr
+    assert fig["sweep_runs_per_s_per_core"] == pytest.approx(fig["sweep_runs_per_s"] / 2, rel=1e-12)
+    for stage in ("warm kernel", "solve_ivp", "cold", "process start", "sweep"):  # progress on stderr
         assert stage in err
 
 
@@ -44,3 +46,42 @@ def test_bench_rejects_bad_counts(capsys):
     assert main(["bench", "--repeat", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--repeat 0" in err[0]
+
+
+def _on_a_terminal(cmd, env):
+    """Run ``cmd`` with stderr on a pseudo-terminal (as at a shell); returns (code, stdout, stderr)."""
+    import pty
+    import subprocess
+
+    master, slave = pty.openpty()
+    try:
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=slave, env=env, timeout=600, text=True)
+        os.close(slave)
+        slave = -1
+        chunks = []
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # EIO: the child's side is closed and drained
+                break
+            if not data:
+                break
+            chunks.append(data)
+    finally:
+        if slave >= 0:
+            os.close(slave)
+        os.close(master)
+    return proc.returncode, proc.stdout, b"".join(chunks).decode().replace("\r\n", "\n")
+
+
+def test_a_first_run_says_it_is_compiling_and_a_later_one_does_not(tmp_path):
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    cmd = [sys.executable, "-m", "pamarm.cli", "simulate", "--duration", "0.05", "--json"]
+    code, out, err = _on_a_terminal(cmd, env)
+    assert code == 0, err
+    assert "compiling the simulation kernel" in err and len(err.strip().splitlines()) == 1
+    code, later, err = _on_a_terminal(cmd, env)
+    assert code == 0 and err.strip() == ""
+    assert json.loads(later) == json.loads(out)

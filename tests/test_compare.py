@@ -6,6 +6,7 @@ import math
 import pytest
 
 from pamarm.study import compare as C
+from pamarm.study import scenarios as SC
 from pamarm.cli import main
 from pamarm.params import ParameterError
 from pamarm.sim.engine import simulate
@@ -36,7 +37,7 @@ def small(rig):
 
 def test_default_scenario_set_is_the_paper_case_plus_the_documented_grid(rig):
     s = C.default_scenarios(rig)
-    assert len(s) == 1 + len(C.GRID_LOADS_N) * len(C.GRID_TARGETS_DEG) * len(C.GRID_STIFFNESS_NM_PER_DEG)
+    assert len(s) == 1 + len(SC.GRID_LOADS_N) * len(SC.GRID_TARGETS_DEG) * len(SC.GRID_STIFFNESS_NM_PER_DEG)
     assert s[0].name == "paper" and s[0].load == rig.task.load and s[0].target == rig.task.target
     loads = {x.load for x in s[1:]}
     assert min(loads) == 0.0 and max(loads) == 15.0
@@ -73,15 +74,15 @@ def test_pareto_front_marks_only_non_dominated_points():
 def test_scenario_file_errors_name_the_problem(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(SCENARIOS)
-    assert [s.name for s in C.load_scenarios(p)] == ["paper", "light"]
+    assert [s.name for s in SC.load_scenarios(p)] == ["paper", "light"]
     p.write_text(SCENARIOS.replace("load_n = 0.0", "load_n = 0.0\nmass = 1"))
     with pytest.raises(ParameterError, match="unknown key 'mass'"):
-        C.load_scenarios(p)
+        SC.load_scenarios(p)
     p.write_text(SCENARIOS.replace('target_deg = 60\nstiffness_nm_per_deg = 0.2', 'target_deg = "x"\nstiffness_nm_per_deg = 0.2'))
     with pytest.raises(ParameterError, match="target_deg = 'x' must be a finite number"):
-        C.load_scenarios(p)
+        SC.load_scenarios(p)
     with pytest.raises(ParameterError, match="no such file"):
-        C.load_scenarios(tmp_path / "missing.toml")
+        SC.load_scenarios(tmp_path / "missing.toml")
 
 
 def test_cli_compare_writes_tables_and_figures(tmp_path, capsys):

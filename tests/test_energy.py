@@ -38,15 +38,22 @@ def _check_signals_are_the_physics(r, rig):
     assert np.max(np.abs(integral - r["work_muscle"])) < 0.05 * scale
 
 
+# the balance residual as a share of the peak energy: the second-order default at 1 ms, and the
+# first-order scheme at its 0.2 ms step
+SCHEMES = {"midpoint": ({"scheme": "midpoint", "dt": 1e-3}, 1e-4), "euler": ({"scheme": "euler", "dt": 2e-4}, 0.005)}
+
+
+@pytest.mark.parametrize("scheme", sorted(SCHEMES))
 @pytest.mark.parametrize("law,alpha", PAPER_CASES)
-def test_balance_closes_on_paper_cases(rig, law, alpha):
-    case = rig.replace(controller={"law": law, "dissipation_section": alpha * DEG})
+def test_balance_closes_on_paper_cases(rig, law, alpha, scheme):
+    sim, bound = SCHEMES[scheme]
+    case = rig.replace(controller={"law": law, "dissipation_section": alpha * DEG}, sim=sim)
     r = simulate(case)
     _check_signals_are_the_physics(r, case)
     peak = np.max(np.abs(_gained(r)))
     assert peak > 1.0  # the arm lifts the 9.6 N load by 60 deg: about 1.4 J
-    assert np.max(np.abs(r["energy_residual"])) < 0.005 * peak
-    assert r.metrics["energy_residual_ratio"] < 0.005
+    assert np.max(np.abs(r["energy_residual"])) < bound * peak
+    assert r.metrics["energy_residual_ratio"] < bound
     if law == "energy":
         # the brake took a sizeable part of the energy the muscles put in
         assert -r["work_brake"][-1] > 0.2 * r["work_muscle"][-1]
@@ -59,17 +66,20 @@ def test_reference_balance_is_tight(rig):
     assert np.max(np.abs(r["energy_residual"])) < 1e-6 * np.max(np.abs(_gained(r)))
 
 
-def test_residual_shrinks_with_the_step(rig):
-    # the residual is the engine's discretisation error (first order): halving dt halves it
-    ratios = [simulate(rig.replace(sim={"dt": dt, "duration": 2.0})).metrics["energy_residual_ratio"]
-              for dt in (5e-4, 2.5e-4, 1.25e-4)]
+@pytest.mark.parametrize("scheme,order", [("euler", 1), ("midpoint", 2)])
+def test_residual_shrinks_with_the_step_at_the_scheme_order(rig, scheme, order):
+    # the residual is the scheme's discretisation error: halving dt divides it by 2**order
+    ratios = [simulate(rig.replace(sim={"dt": dt, "duration": 2.0, "scheme": scheme})).metrics["energy_residual_ratio"]
+              for dt in (1e-3, 5e-4, 2.5e-4)]
     assert ratios[0] > ratios[1] > ratios[2]
-    assert 1.6 < ratios[0] / ratios[1] < 2.5 and 1.6 < ratios[1] / ratios[2] < 2.5
+    for a, b in zip(ratios, ratios[1:]):
+        assert 0.8 * 2**order < a / b < 1.25 * 2**order
 
 
-# The residual is the engine's first-order discretisation error, about dt times the natural
-# frequency: a stiff unloaded arm (0.3 N m/deg, no load: about 40 rad/s) reaches 1 % at the
-# default 0.2 ms step, so the random scenarios run at 50 us, where every one must close to 0.5 %.
+# The residual is the scheme's discretisation error. With the first-order scheme it is about dt
+# times the natural frequency: a stiff unloaded arm (0.3 N m/deg, no load: about 40 rad/s) reached 1 %
+# at its 0.2 ms step. The second-order default closes the balance on every random scenario to 0.2 %
+# at its 1 ms step.
 @settings(max_examples=30, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(
     law=st.sampled_from(["none", "energy"]),
@@ -90,7 +100,7 @@ def test_balance_closes_on_random_scenarios(rig, law, target_deg, stiffness, loa
             controller={"law": law, "dissipation_section": alpha_frac * (target_deg - initial_deg) * DEG},
             brake={"coil_time_constant": coil},
             arm={"joint_damping": damping},
-            sim={"duration": 2.0, "dt": 5e-5},
+            sim={"duration": 2.0},
         )
         r = simulate(case, throw=False)
     except InfeasibleError:
@@ -100,4 +110,4 @@ def test_balance_closes_on_random_scenarios(rig, law, target_deg, stiffness, loa
     _check_signals_are_the_physics(r, case)
     peak = np.max(np.abs(_gained(r)))
     assume(peak > 1e-3)
-    assert np.max(np.abs(r["energy_residual"])) < 0.005 * peak
+    assert np.max(np.abs(r["energy_residual"])) < 0.002 * peak

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from pamarm.control.laws import BrakeController, OUT_ACTIVE, OUT_ELASTIC, OUT_KINETIC, OUT_TORQUE
+from pamarm.control.laws import BrakeController
 from pamarm.sim.engine import Setup
 
 DEG = math.pi / 180
@@ -24,11 +24,11 @@ def test_latches_at_section_start_and_stays_on(rig):
     c, r = _controller(rig)
     start = r.task.target - r.controller.dissipation_section
     assert c.step(frame(start - 1e-6, 5.0)) == 0.0
-    assert c.output[OUT_ACTIVE] == 0.0
+    assert c.output.active == 0.0
     v = c.step(frame(start, 5.0))
-    assert v > 0 and c.output[OUT_ACTIVE] == 1.0
+    assert v > 0 and c.output.active == 1.0
     c.step(frame(start - 0.2, 5.0))  # falls back below the section: still latched
-    assert c.output[OUT_ACTIVE] == 1.0
+    assert c.output.active == 1.0
 
 
 def test_torque_is_energy_over_section(rig):
@@ -38,11 +38,11 @@ def test_torque_is_energy_over_section(rig):
     fe = 20.0
     c.step(frame(theta, omega, load_force + fe + 100.0, 100.0))
     wk = 0.5 * r.inertia * omega**2
-    k1 = c.params[8] * 2e5
+    k1 = c.params.area_slope_flexor * 2e5
     we = fe**2 / (2 * k1)
-    assert c.output[OUT_KINETIC] == pytest.approx(wk)
-    assert c.output[OUT_ELASTIC] == pytest.approx(we)
-    assert c.output[OUT_TORQUE] == pytest.approx((wk + we) / r.controller.dissipation_section)
+    assert c.output.kinetic_energy == pytest.approx(wk)
+    assert c.output.elastic_energy == pytest.approx(we)
+    assert c.output.torque == pytest.approx((wk + we) / r.controller.dissipation_section)
 
 
 def test_remaining_angle_denominator_and_spring_options(rig):
@@ -51,24 +51,24 @@ def test_remaining_angle_denominator_and_spring_options(rig):
     load_force = r.gravity_moment * math.sin(theta) / r.arm.pulley_radius
     c.step(frame(theta, 1.0, load_force + 5.0, 0.0))  # small F_e: the torque stays below T_max
     wk = 0.5 * r.inertia * 1.0
-    we = 25.0 / (2 * c.params[8] * 2e5)
-    assert c.output[OUT_KINETIC] == pytest.approx(wk) and c.output[OUT_ELASTIC] == pytest.approx(we)
-    assert c.output[OUT_TORQUE] == pytest.approx((wk + we) / 0.05)  # D = theta_d - theta, not theta_alpha
-    assert c.output[OUT_TORQUE] < r.brake.max_torque
+    we = 25.0 / (2 * c.params.area_slope_flexor * 2e5)
+    assert c.output.kinetic_energy == pytest.approx(wk) and c.output.elastic_energy == pytest.approx(we)
+    assert c.output.torque == pytest.approx((wk + we) / 0.05)  # D = theta_d - theta, not theta_alpha
+    assert c.output.torque < r.brake.max_torque
     c.step(frame(r.task.target - 1e-4, 1.0, load_force + 5.0, 0.0))  # D floored at delta near the target
-    energy = c.output[OUT_KINETIC] + c.output[OUT_ELASTIC]
-    assert c.output[OUT_TORQUE] == pytest.approx(min(energy / r.controller.remaining_floor, r.brake.max_torque))
+    energy = c.output.kinetic_energy + c.output.elastic_energy
+    assert c.output.torque == pytest.approx(min(energy / r.controller.remaining_floor, r.brake.max_torque))
     s, _ = _controller(rig, spring="sum")
     lf = r.gravity_moment * math.sin(theta) / r.arm.pulley_radius
     s.step(frame(theta, 0.0, lf + 30.0, 0.0))
-    k = s.params[8] * 2e5 + s.params[9] * 7e4
-    assert s.output[OUT_ELASTIC] == pytest.approx(900.0 / (2 * k))
+    k = s.params.area_slope_flexor * 2e5 + s.params.area_slope_extensor * 7e4
+    assert s.output.elastic_energy == pytest.approx(900.0 / (2 * k))
 
 
 def test_torque_is_clipped_and_voltage_in_range(rig):
     c, r = _controller(rig)
     v = c.step(frame(r.task.target, 50.0))
-    assert c.output[OUT_TORQUE] == r.brake.max_torque
+    assert c.output.torque == r.brake.max_torque
     assert v == pytest.approx(r.brake.max_voltage)
 
 

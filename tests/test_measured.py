@@ -18,7 +18,7 @@ def short_run(rig):
 
 
 def test_round_trip_of_a_simulate_result_is_si_and_exact_to_csv_precision(short_run, tmp_path):
-    write_result(short_run, tmp_path, plot=False)
+    write_result(short_run, tmp_path)
     m = load_measured_run(tmp_path / "timeseries.csv")
     assert m.source == str(tmp_path / "timeseries.csv")
     assert len(m) == len(short_run)

@@ -29,7 +29,7 @@ def png_size(data: bytes):
 
 
 def test_plot_command_draws_the_panels_of_a_simulate_result(runs, tmp_path, capsys):
-    write_result(runs[30.0], tmp_path / "run", plot=False)
+    write_result(runs[30.0], tmp_path / "run")
     assert main(["plot", str(tmp_path / "run")]) == 0
     out = tmp_path / "run" / "panels.png"
     assert capsys.readouterr().out.strip() == str(out)
@@ -41,7 +41,7 @@ def test_plot_command_draws_the_panels_of_a_simulate_result(runs, tmp_path, caps
 
 def test_panels_hold_the_run_signals_with_units(runs, tmp_path):
     r = runs[30.0]
-    write_result(r, tmp_path, plot=False)
+    write_result(r, tmp_path)
     m = load_measured_run(tmp_path / "timeseries.csv")
     fig = F.panels_figure(m, target_rad=r.rig.task.target, section_rad=r.rig.controller.dissipation_section)
     axes = fig.axes
@@ -112,7 +112,7 @@ def test_fig9_twin_axes_marks_and_selection():
 
 def test_fig10_and_fig11_show_what_they_say(runs, tmp_path):
     none, thirty = runs[0.0], runs[30.0]
-    write_result(thirty, tmp_path, plot=False)
+    write_result(thirty, tmp_path)
     measured = load_measured_run(tmp_path / "timeseries.csv")
     fig = F.fig10_comparison(none, thirty, target_rad=none.rig.task.target, theta_alpha_deg=30, duration=1.5,
                              measured=measured, measured_label="measured: timeseries.csv")

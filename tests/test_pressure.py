@@ -4,7 +4,7 @@ import pytest
 
 from pamarm.control.pressure import InfeasibleError, solve_pressures
 from pamarm.models.arm import gravity_torque
-from pamarm.sim import kernel as K
+from pamarm.sim.model import muscle_sample
 from pamarm.sim.engine import Setup, muscle_table
 
 DEG = math.pi / 180
@@ -29,12 +29,12 @@ def test_static_equilibrium_and_stiffness(rig, angle_deg):
     angle = angle_deg * DEG
     ps = solve_pressures(rig, s.table, angle, rig.task.stiffness)
     patm = rig.pneumatics.atmospheric_pressure
-    f1, f2, *_ = K.muscle_pair(s.plant, s.packed_table, angle, patm + ps.flexor, patm + ps.extensor)
+    f1, f2, *_ = muscle_sample(s.plant, s.packed_table, angle, patm + ps.flexor, patm + ps.extensor)
     net = rig.arm.pulley_radius * (f1 - f2) + gravity_torque(angle, rig.gravity_moment)
     assert abs(net) < 1e-9 * rig.gravity_moment + 1e-6
     h = 1e-5
     tau = lambda th: rig.arm.pulley_radius * (lambda f: f[0] - f[1])(  # noqa: E731
-        K.muscle_pair(s.plant, s.packed_table, th, patm + ps.flexor, patm + ps.extensor))
+        muscle_sample(s.plant, s.packed_table, th, patm + ps.flexor, patm + ps.extensor))
     stiffness = -(tau(angle + h) - tau(angle - h)) / (2 * h)
     assert stiffness == pytest.approx(rig.task.stiffness, rel=2e-3)
 

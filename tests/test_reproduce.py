@@ -230,7 +230,7 @@ def test_report_states_claims_provenance_and_sensitivity(study, rig):
 def test_measured_run_is_overlaid_and_compared(rig, tmp_path):
     # a "measured" run that is the model itself must agree to rounding; a shifted one must not
     thirty = simulate(rig.replace(controller={"dissipation_section": 30 * DEG}))
-    write_result(thirty, tmp_path / "same", plot=False)
+    write_result(thirty, tmp_path / "same")
     same = load_measured_run(tmp_path / "same" / "timeseries.csv")
     rep = reproduce(rig, tmp_path / "a", weights=Weights(1, 0), measured=same, sensitivity=False)
     claim = rep.claims[-1]
@@ -248,7 +248,7 @@ def test_a_short_measured_run_cannot_confirm_fig10(rig, tmp_path):
     # an aborted run (e.g. a rig log that ended in the safe state after 0.2 s) agrees with the model
     # over its span but says nothing about the vibration: "not checked", not "reproduced"
     thirty = simulate(rig.replace(controller={"dissipation_section": 30 * DEG}))
-    write_result(thirty, tmp_path / "same", plot=False)
+    write_result(thirty, tmp_path / "same")
     full = load_measured_run(tmp_path / "same" / "timeseries.csv")
     keep = full.time <= 0.2
     short = type(full)(full.time[keep], {k: v[keep] for k, v in full.columns.items()}, "short.csv", {})

@@ -6,7 +6,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pamarm.params import DEG, ParameterError
+from pamarm.params import ParameterError
+from pamarm.units import RAD_PER_DEG
 from pamarm.runtime.interface import SensorFrame
 from pamarm.runtime.safety import CommandLimiter, Watchdog
 
@@ -28,7 +29,7 @@ def test_a_good_frame_passes(rig):
     ({"angle": math.nan}, 0, 0, "non-finite sensor value: angle"),
     ({"pressure_extensor": math.inf}, 0, 0, "non-finite sensor value: pressure_extensor"),
     ({"velocity": math.nan}, 0, 0, "non-finite sensor value: velocity"),
-    ({"angle": 130 * DEG}, 0, 0, "sensor out of range: angle"),
+    ({"angle": 130 * RAD_PER_DEG}, 0, 0, "sensor out of range: angle"),
     ({"force_flexor": -5000.0}, 0, 0, "sensor out of range: force_flexor"),
     ({"pressure_flexor": 9e5}, 0, 0, "sensor out of range: pressure_flexor"),
 ])

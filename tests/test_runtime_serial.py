@@ -162,7 +162,7 @@ def test_protocol_version_mismatch_is_refused():
     (["--backend", "sim", "--fault", "melt@1"], "expected KIND@SECONDS"),
     (["--backend", "serial:x", "--fault", "nan@1"], "--fault is injected by the simulated rig"),
     (["--backend", "sim", "--rate", "0"], "--rate 0"),
-    (["--backend", "sim", "--rate", "3000"], "must divide controller.sample_period"),
+    (["--backend", "sim", "--rate", "300"], "must divide controller.sample_period"),
     (["--backend", "sim", "--set", "safety.frame_timeout=0"], "safety.frame_timeout = 0 s is outside"),
 ])
 def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):

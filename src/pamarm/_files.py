@@ -7,7 +7,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from pamarm.params import PamarmError
+from pamarm.errors import PamarmError
 
 
 class OutputError(PamarmError, OSError):

@@ -1,7 +1,13 @@
-"""The one place that decides whether kernels are compiled.
+"""The one place that decides whether kernels are compiled, and how.
 
 ``PAMARM_NOJIT=1`` runs every kernel as plain Python (for debugging with pdb or coverage); the
 code is the same either way.
+
+Compiled functions are cached on disk, release the GIL and are marked ``forceinline``: LLVM inlines
+every helper into its caller, so the simulation's hot loop makes no calls and counts no
+references, and parameters passed as named tuples cost nothing. (numba's own ``inline="always"``
+inlines before type inference instead; it gives the same machine code here but more than doubles
+the compile time of the kernel, so it is not used.)
 """
 
 import os
@@ -15,12 +21,97 @@ if NOJIT:
             return lambda f: f
         return fn
 
+    def literal_unroll(container):
+        """numba's loop over a heterogeneous tuple; in plain Python, the tuple itself."""
+        return container
+
 else:
     import numba
+    from numba import literal_unroll  # noqa: F401 (re-exported)
+    from numba.core.caching import FunctionCache
+
+    class _SourceKeyedCache(FunctionCache):
+        """numba's disk cache, keyed also on the source of every compiled module of pamarm.
+
+        numba checks only the file that defines a function: a kernel whose helpers changed in
+        another file would load stale machine code. pamarm's kernels inline helpers from many
+        files, so their cache entries carry a fingerprint of all of them."""
+
+        def _index_key(self, sig, codegen):
+            return (*super()._index_key(sig, codegen), source_fingerprint())
+
+    def _cached(dispatcher):
+        try:
+            dispatcher._cache = _SourceKeyedCache(dispatcher.py_func)
+        except Exception:  # another numba's internals: keep its own cache
+            pass
+        return dispatcher
 
     def jit(fn=None, **kw):
-        opts = {"cache": True, "nogil": True, "error_model": "numpy"}
+        opts = {"cache": True, "nogil": True, "error_model": "numpy", "forceinline": True}
         opts.update(kw)
         if fn is None:
-            return numba.njit(**opts)
-        return numba.njit(**opts)(fn)
+            return lambda f: _cached(numba.njit(**opts)(f)) if opts["cache"] else numba.njit(**opts)(f)
+        return _cached(numba.njit(**opts)(fn)) if opts["cache"] else numba.njit(**opts)(fn)
+
+
+_FINGERPRINT: list = []
+
+
+def source_fingerprint() -> str:
+    """SHA-256 of the source of every pamarm module that holds compiled code (computed once)."""
+    if not _FINGERPRINT:
+        import hashlib
+        from pathlib import Path
+
+        root = Path(__file__).resolve().parent
+        h = hashlib.sha256()
+        for path in sorted(root.rglob("*.py")):
+            text = path.read_bytes()
+            if b"pamarm._jit import" in text or path.name == "_jit.py":
+                h.update(path.relative_to(root).as_posix().encode() + b"\0" + text)
+        _FINGERPRINT.append(h.hexdigest())
+    return _FINGERPRINT[0]
+
+
+def _type_key(args) -> tuple:
+    key = []
+    for a in args:
+        flags = getattr(a, "flags", None)
+        if flags is not None:  # an array: its dtype, rank, layout and mutability make its type
+            key.append((a.dtype.num, a.ndim, flags.c_contiguous, flags.writeable))
+        elif type(a) is tuple:
+            key.append(tuple(type(v) for v in a))
+        else:
+            key.append(type(a))
+    return tuple(key)
+
+
+_ENTRIES: dict = {}
+
+
+def call(fn, *args):
+    """``fn(*args)`` for a compiled ``fn``, without numba's per-call type resolution after the first
+    call with arguments of these types: that resolution walks every field of every named tuple
+    and costs tens of microseconds a call, as much as a short run. (Plain ``fn(*args)`` with
+    ``PAMARM_NOJIT=1``.)"""
+    if NOJIT:
+        return fn(*args)
+    key = (fn, _type_key(args))
+    entry = _ENTRIES.get(key)
+    if entry is None:
+        signature = tuple(fn.typeof_pyval(a) for a in args)
+        entry = _ENTRIES[key] = fn.compile(signature)  # loads it from the disk cache if it is there
+    return entry(*args)
+
+
+def is_cached(fn) -> bool:
+    """Whether the disk cache holds machine code of ``fn`` for pamarm's current source (always
+    true with ``PAMARM_NOJIT=1``)."""
+    if NOJIT:
+        return True
+    try:
+        index = fn._cache._cache_file._load_index()  # empty when the file's source changed
+        return any(key[-1] == source_fingerprint() for key in index)
+    except Exception:  # another numba's internals: assume it is
+        return True

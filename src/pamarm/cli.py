@@ -37,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        from pamarm.commands.common import install_compile_notice
+
+        install_compile_notice()
         return int(args.func(args) or 0)
     except PamarmError as exc:
         sys.stderr.write(f"pamarm: error: {exc}\n")

@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from pamarm.plotting import _plt
+from pamarm.plotting import _plt, figure_png  # noqa: F401 (figure_png: re-exported)
+from pamarm.units import DEG_PER_RAD
 
-DEG = 180.0 / math.pi
 NO_BRAKE_COLOR = "0.35"
 MEASURED_COLOR = "C3"
 
@@ -60,11 +60,11 @@ def fig8_angle_cases(runs: dict[float, object], target_rad: float, duration: flo
     fig, ax = plt.subplots(figsize=(8.0, 4.8))
     for a in sorted(runs):
         r = runs[a]
-        ax.plot(r.time, _signal(r, "theta") * DEG, color=case_color(a), lw=1.8 if a == 0 else 1.4,
+        ax.plot(r.time, _signal(r, "theta") * DEG_PER_RAD, color=case_color(a), lw=1.8 if a == 0 else 1.4,
                 label=case_label(a))
-    ax.axhline(target_rad * DEG, color="k", ls="--", lw=1, label="desired angle")
+    ax.axhline(target_rad * DEG_PER_RAD, color="k", ls="--", lw=1, label="desired angle")
     ax.set_xlim(0, duration)
-    top = max(float(np.max(_signal(r, "theta"))) for r in runs.values()) * DEG
+    top = max(float(np.max(_signal(r, "theta"))) for r in runs.values()) * DEG_PER_RAD
     ax.set_ylim(0, max(70.0, math.ceil((top + 3) / 5) * 5))
     _style(ax, "time [s]", "joint angle [deg]")
     ax.legend(loc="lower right", fontsize=8, ncol=2)
@@ -73,9 +73,9 @@ def fig8_angle_cases(runs: dict[float, object], target_rad: float, duration: flo
     inset = ax.inset_axes([0.42, 0.42, 0.55, 0.3])
     for a in sorted(runs):
         r = runs[a]
-        inset.plot(r.time, _signal(r, "theta") * DEG, color=case_color(a), lw=1.2)
-    inset.axhline(target_rad * DEG, color="k", ls="--", lw=0.8)
-    t_d = target_rad * DEG
+        inset.plot(r.time, _signal(r, "theta") * DEG_PER_RAD, color=case_color(a), lw=1.2)
+    inset.axhline(target_rad * DEG_PER_RAD, color="k", ls="--", lw=0.8)
+    t_d = target_rad * DEG_PER_RAD
     inset.set_xlim(0.1, 1.2)
     inset.set_ylim(t_d - 12, max(t_d + 12, top + 1))
     inset.tick_params(labelsize=7)
@@ -131,14 +131,14 @@ def fig10_comparison(no_brake, braked, *, target_rad: float, theta_alpha_deg: fl
     """Fig 10: no brake against theta_alpha (simulation), and a measured run when given."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8.0, 4.5))
-    ax.plot(no_brake.time, _signal(no_brake, "theta") * DEG, color=NO_BRAKE_COLOR, lw=1.6, label="no brake (simulation)")
-    ax.plot(braked.time, _signal(braked, "theta") * DEG, color=case_color(theta_alpha_deg), lw=1.8,
+    ax.plot(no_brake.time, _signal(no_brake, "theta") * DEG_PER_RAD, color=NO_BRAKE_COLOR, lw=1.6, label="no brake (simulation)")
+    ax.plot(braked.time, _signal(braked, "theta") * DEG_PER_RAD, color=case_color(theta_alpha_deg), lw=1.8,
             label=f"theta_alpha = {theta_alpha_deg:g} deg (simulation)")
     if measured is not None:
-        ax.plot(measured.time, _signal(measured, "theta") * DEG, color=MEASURED_COLOR, lw=1.2, ls="-", alpha=0.85,
+        ax.plot(measured.time, _signal(measured, "theta") * DEG_PER_RAD, color=MEASURED_COLOR, lw=1.2, ls="-", alpha=0.85,
                 label=measured_label)
-    ax.axhline(target_rad * DEG, color="k", ls="--", lw=1, label="desired angle")
-    ax.axhspan((target_rad - theta_alpha_deg / DEG) * DEG, target_rad * DEG, color=case_color(theta_alpha_deg),
+    ax.axhline(target_rad * DEG_PER_RAD, color="k", ls="--", lw=1, label="desired angle")
+    ax.axhspan((target_rad - theta_alpha_deg / DEG_PER_RAD) * DEG_PER_RAD, target_rad * DEG_PER_RAD, color=case_color(theta_alpha_deg),
                alpha=0.08, label="dissipation section")
     lo = 0.0 if measured is None else min(0.0, float(measured.time[0]))
     ax.set_xlim(lo, duration)
@@ -185,7 +185,7 @@ def fig11_energy(no_brake, braked, *, theta_alpha_deg: float, duration: float):
 # standard panels of one run ------------------------------------------------------------------
 #: (panel title, y label, [(signal, label, scale, style[, colour])]) in drawing order.
 PANELS = (
-    ("angle", "angle [deg]", [("theta", "joint angle", DEG, "-"), ("angle_measured", "encoder", DEG, ":")]),
+    ("angle", "angle [deg]", [("theta", "joint angle", DEG_PER_RAD, "-"), ("angle_measured", "encoder", DEG_PER_RAD, ":")]),
     ("pressures", "gauge pressure [kPa]", [
         ("p_flexor", "flexor", 1e-3, "-", "C0"), ("p_extensor", "extensor", 1e-3, "-", "C1"),
         ("p_cmd_flexor", "flexor command", 1e-3, ":", "C0"), ("p_cmd_extensor", "extensor command", 1e-3, ":", "C1")]),
@@ -215,9 +215,9 @@ def panels_figure(run, *, title: str = "", target_rad: float | None = None, sect
         for i, (sig, label, scale, style, *color) in enumerate(series):
             ax.plot(t, _signal(run, sig) * scale, ls=style, lw=1.3, color=color[0] if color else f"C{i}", label=label)
         if name == "angle" and target_rad is not None:
-            ax.axhline(target_rad * DEG, color="k", ls="--", lw=1, label="desired angle")
+            ax.axhline(target_rad * DEG_PER_RAD, color="k", ls="--", lw=1, label="desired angle")
             if section_rad:
-                ax.axhspan((target_rad - section_rad) * DEG, target_rad * DEG, color="C1", alpha=0.1,
+                ax.axhspan((target_rad - section_rad) * DEG_PER_RAD, target_rad * DEG_PER_RAD, color="C1", alpha=0.1,
                            label="dissipation section")
         ax.set_ylabel(ylabel, fontsize=9)
         ax.set_title(name, fontsize=9, loc="left")
@@ -229,13 +229,3 @@ def panels_figure(run, *, title: str = "", target_rad: float | None = None, sect
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
-
-
-def figure_png(fig, dpi: int = 120) -> bytes:
-    """A figure as PNG bytes (then closed), for writing atomically or embedding in a report."""
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    _plt().close(fig)
-    return buf.getvalue()

@@ -5,6 +5,10 @@ allowed ``choices`` for a string) and a one-line ``doc``. Values are never defau
 from a rig file (``rigs/<rig>/rig.toml``), so that a missing key is an error rather than a silent
 fallback. Construction validates every field once, with a message naming the key, the value, the
 unit and the allowed range.
+
+The parameter sets sit above the models and controllers (which read them by attribute) and below
+the simulation: ``controller.law`` is validated against the brake-law registry of
+:mod:`pamarm.control.registry`, so a registered law is a valid choice everywhere at once.
 """
 
 from __future__ import annotations
@@ -14,15 +18,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-DEG = math.pi / 180.0
-
-
-class PamarmError(Exception):
-    """Base of every error pamarm raises on purpose."""
-
-
-class ParameterError(PamarmError, ValueError):
-    """A parameter is missing, unknown, of the wrong type, non-finite or out of its bounds."""
+from pamarm.control.registry import LAW_NAMES
+from pamarm.errors import PamarmError, ParameterError  # noqa: F401 (re-exported: pamarm.params.PamarmError)
+from pamarm.units import RAD_PER_DEG
 
 
 def _p(unit: str, lo: float, hi: float, doc: str, *, integer: bool = False, open_lo: bool = False):
@@ -62,7 +60,7 @@ def _check_number(section: str, name: str, value: Any, meta: dict) -> float | in
         in_deg = ""
         if meta["unit"] == "rad":  # angles are typed in degrees on the command line
             left = "(" if meta.get("open_lo") else "["
-            in_deg = f"; in degrees: {value / DEG:.6g} outside {left}{lo / DEG:.6g}, {hi / DEG:.6g}]"
+            in_deg = f"; in degrees: {value / RAD_PER_DEG:.6g} outside {left}{lo / RAD_PER_DEG:.6g}, {hi / RAD_PER_DEG:.6g}]"
         raise ParameterError(f"{key} = {value:g}{unit} is outside the allowed range {_fmt_range(meta)}{in_deg}")
     return value
 
@@ -257,8 +255,8 @@ class ControllerParams(_Section):
 
     SECTION = "controller"
     sample_period: float = _p("s", 1e-5, 0.1, "control sample period (sample-and-hold)", open_lo=True)
-    law: str = _choice(("none", "energy", "constant", "onoff", "skyhook", "bangbang", "clipped", "gaussian", "remaining"),
-                       "brake law (model_spec §8, §10)")
+    # the registered brake laws (pamarm.control.registry), a live view: a law registered later is a choice too
+    law: str = _choice(LAW_NAMES, "brake law (model_spec §8, §10)")
     dissipation_section: float = _p("rad", 0.0, math.pi, "dissipation section theta_alpha", open_lo=True)
     denominator: str = _choice(("section", "remaining"), "denominator D of eq (13): theta_alpha, or the remaining angle")
     remaining_floor: float = _p("rad", 1e-6, 1.0, "floor delta of the remaining-angle denominator")
@@ -290,6 +288,11 @@ class TaskParams(_Section):
     initial_pressure: str = _choice(("hold", "zero"), "initial pressures: the controller's set for the initial angle, or zero")
 
 
+#: Fixed-step schemes (``sim.scheme``, docs/performance.md): ``midpoint`` is second order (the default,
+#: at one step per control period), ``euler`` the first-order semi-implicit Euler of earlier versions.
+SCHEMES = ("midpoint", "euler")
+
+
 @dataclass(frozen=True, kw_only=True)
 class SimParams(_Section):
     """Integration settings."""
@@ -298,6 +301,7 @@ class SimParams(_Section):
     dt: float = _p("s", 0.0, 0.01, "integration step", open_lo=True)
     duration: float = _p("s", 0.0, 3600.0, "simulated horizon after the step command", open_lo=True)
     integrator: str = _choice(("fixed", "reference"), "integration path")
+    scheme: str = _choice(SCHEMES, "fixed-step scheme: second-order midpoint (Moreau-Verlet), or the first-order semi-implicit Euler")
     reference_method: str = _choice(("Radau", "LSODA", "BDF"), "solve_ivp method of the reference integrator")
     reference_rtol: float = _p("", 1e-12, 1e-3, "relative tolerance of the reference integrator")
     settle_band: float = _p("rad", 1e-6, 1.0, "half-width of the settling band")
@@ -381,8 +385,8 @@ class Rig:
             v = getattr(t, name)
             if not a.angle_min <= v <= a.angle_max:
                 raise ParameterError(
-                    f"task.{name} = {v / DEG:g} deg is outside the movable range "
-                    f"[{a.angle_min / DEG:g}, {a.angle_max / DEG:g}] deg"
+                    f"task.{name} = {v / RAD_PER_DEG:g} deg is outside the movable range "
+                    f"[{a.angle_min / RAD_PER_DEG:g}, {a.angle_max / RAD_PER_DEG:g}] deg"
                 )
         if self.safety.max_brake_command > self.brake.max_voltage + 1e-12:
             raise ParameterError(
@@ -391,7 +395,7 @@ class Rig:
             )
         if t.target <= t.initial_angle:
             raise ParameterError(
-                f"task.target = {t.target / DEG:g} deg must be above task.initial_angle = {t.initial_angle / DEG:g} deg: "
+                f"task.target = {t.target / RAD_PER_DEG:g} deg must be above task.initial_angle = {t.initial_angle / RAD_PER_DEG:g} deg: "
                 f"the task is an upward step (the paper's lift), and the brake laws' sections assume it"
             )
         periods = s.duration / c.sample_period
@@ -402,8 +406,8 @@ class Rig:
             )
         if c.dissipation_section > t.target - t.initial_angle + 1e-12:
             raise ParameterError(
-                f"controller.dissipation_section = {c.dissipation_section / DEG:g} deg is outside the allowed range "
-                f"(0, theta_d - theta_0 = {(t.target - t.initial_angle) / DEG:g}] deg"
+                f"controller.dissipation_section = {c.dissipation_section / RAD_PER_DEG:g} deg is outside the allowed range "
+                f"(0, theta_d - theta_0 = {(t.target - t.initial_angle) / RAD_PER_DEG:g}] deg"
             )
 
     # convenience -----------------------------------------------------------------------------

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import io
-import math
 from pathlib import Path
+from pamarm.units import DEG_PER_RAD
 
-DEG = 180.0 / math.pi
 
 
 def _plt():
@@ -18,14 +17,24 @@ def _plt():
     return plt
 
 
+def figure_png(fig, dpi: int = 120) -> bytes:
+    """A figure as PNG bytes (then closed), for writing atomically or embedding in a report."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    _plt().close(fig)
+    return buf.getvalue()
+
+
 def save_figure(fig, path: str | Path, dpi: int = 120) -> None:
     """Save a figure atomically (PNG) and close it."""
     from pamarm.io.output import atomic_write_bytes
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    _plt().close(fig)
-    atomic_write_bytes(Path(path), buf.getvalue())
+    atomic_write_bytes(Path(path), figure_png(fig, dpi))
+
+
+def response_png(result) -> bytes:
+    """The PNG of :func:`response_figure` (``response.png`` of ``pamarm simulate --out``)."""
+    return figure_png(response_figure(result))
 
 
 def response_figure(result, title: str | None = None):
@@ -34,11 +43,11 @@ def response_figure(result, title: str | None = None):
     rig = result.rig
     t = result.time
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
-    ax1.plot(t, result["theta"] * DEG, color="C0", label="angle")
-    ax1.axhline(rig.task.target * DEG, color="k", ls="--", lw=1, label="desired angle")
+    ax1.plot(t, result["theta"] * DEG_PER_RAD, color="C0", label="angle")
+    ax1.axhline(rig.task.target * DEG_PER_RAD, color="k", ls="--", lw=1, label="desired angle")
     if result.law != "none":
-        lo = (rig.task.target - rig.controller.dissipation_section) * DEG
-        ax1.axhspan(lo, rig.task.target * DEG, color="C1", alpha=0.12, label="dissipation section")
+        lo = (rig.task.target - rig.controller.dissipation_section) * DEG_PER_RAD
+        ax1.axhspan(lo, rig.task.target * DEG_PER_RAD, color="C1", alpha=0.12, label="dissipation section")
     ax1.set_ylabel("angle [deg]")
     ax1.legend(loc="lower right", fontsize=8)
     m = result.metrics

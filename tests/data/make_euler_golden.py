@@ -61,9 +61,10 @@ def cases(rig):
 
 
 def first_order(rig):
-    """The rig with the first-order scheme (the only one before ``sim.scheme`` existed)."""
+    """The built-in rig as the code of 4a51847 ran it: the first-order scheme (the only one before
+    ``sim.scheme`` existed) at the rig file's step of that time, 0.2 ms."""
     if "scheme" in {f.name for f in dataclasses.fields(rig.sim)}:
-        return rig.replace(sim={"scheme": "euler"})
+        return rig.replace(sim={"scheme": "euler", "dt": 2e-4})
     return rig
 
 
@@ -71,7 +72,7 @@ def main() -> None:
     base = first_order(load_rig())
     arrays, meta = {}, {}
     for name, rig in cases(base):
-        r = simulate(first_order(rig), throw=False)
+        r = simulate(rig, throw=False)
         arrays[f"{name}__theta_deg"] = r["theta"][::DECIMATE] / RAD_PER_DEG
         arrays[f"{name}__last_row"] = r.data[-1]
         meta[name] = {"status": r.status, "rows": len(r), "metrics": r.metrics, "names": list(r.names)}

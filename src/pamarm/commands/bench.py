@@ -1,5 +1,6 @@
 """``pamarm bench``: the engine's speed on this machine, with its solve_ivp baseline measured in the
-same run, the cold time of a whole ``pamarm simulate`` process and sweep throughput."""
+same run, the time of a first run (the kernel compiled into an empty cache), of later whole
+``pamarm simulate`` processes, and sweep throughput."""
 
 from __future__ import annotations
 
@@ -22,7 +23,10 @@ SWEEP_SAMPLES = (
     "controller.dissipation_section=0.3:0.9",
 )
 
-TARGETS = {"single_run_ms": 2.5, "speedup_vs_solve_ivp": 100.0, "cold_simulate_s": 3.0}
+#: The targets on the 2-core development machine, idle, for the paper case at the default accuracy
+#: (docs/performance.md): upper bounds, except the speed-up and the sweep rate per core.
+TARGETS = {"single_run_ms": 0.5, "single_simulate_ms": 1.0, "speedup_vs_solve_ivp": 100.0, "first_run_s": 15.0,
+           "process_start_s": 1.5, "sweep_runs_per_s_per_core": 1000.0}
 
 
 def add_parser(sub) -> None:
@@ -30,13 +34,16 @@ def add_parser(sub) -> None:
         "bench", help="measure the engine's speed on this machine",
         description="Warm time of one run in the compiled kernel (default: the paper case, 6 s simulated), the "
                     "same run by scipy's solve_ivp (LSODA, rtol 1e-6, restarted at every controller tick, plain "
-                    "Python right-hand side) and their ratio, the cold time of a whole 'pamarm simulate' process, "
-                    "and the throughput and peak memory of a Monte Carlo sweep on all cores.")
+                    "Python right-hand side) and their ratio, the time of a first 'pamarm simulate' process (the "
+                    "kernel compiled into an empty cache), of later whole 'pamarm simulate' processes, and the "
+                    "throughput and peak memory of a Monte Carlo sweep on all cores.")
     add_rig_options(p)
     p.add_argument("--repeat", type=int, default=30, metavar="N", help="warm kernel runs to time (default 30)")
     p.add_argument("--ivp-repeat", type=int, default=1, metavar="N", help="solve_ivp runs to time (default 1)")
     p.add_argument("--cold-repeat", type=int, default=3, metavar="N", help="cold simulate processes (default 3)")
     p.add_argument("--sweep-cases", type=int, default=1000, metavar="N", help="cases of the sweep figure (default 1000)")
+    p.add_argument("--no-first-run", action="store_true",
+                   help="skip the first-run figure (a process that compiles the kernel, 10-20 s)")
     p.add_argument("--workers", type=int, metavar="N", help="sweep workers (default: all usable cores)")
     p.add_argument("--json", action="store_true", help="print one JSON object of the figures on stdout")
     p.set_defaults(func=run)
@@ -77,7 +84,7 @@ def measure_warm(rig, repeat: int) -> dict:
     from pamarm.sim.engine import Setup, simulate
 
     setup = Setup(rig)
-    status, rows, steps, out = setup.run_kernel()  # compile or load the cached kernel
+    _, _, steps, out, _ = setup.run_kernel()  # compile or load the cached kernel
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -90,7 +97,8 @@ def measure_warm(rig, repeat: int) -> dict:
         whole.append(time.perf_counter() - t0)
     best = min(times)
     return {"single_run_ms": best * 1e3, "single_run_median_ms": statistics.median(times) * 1e3,
-            "single_simulate_ms": min(whole) * 1e3, "steps": steps, "ns_per_step": best / max(steps, 1) * 1e9}
+            "single_simulate_ms": min(whole) * 1e3, "steps": steps, "ns_per_step": best / max(steps, 1) * 1e9,
+            "scheme": rig.sim.scheme}
 
 
 def measure_solve_ivp(rig, repeat: int) -> float:
@@ -105,18 +113,57 @@ def measure_solve_ivp(rig, repeat: int) -> float:
     return best * 1e3
 
 
+def _simulate_process(rig_args: list[str], extra: list[str], env: dict | None = None) -> tuple[float, str]:
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "pamarm.cli", "simulate", *rig_args, *extra], capture_output=True,
+                          text=True, env=env)
+    wall = time.perf_counter() - t0
+    if proc.returncode not in (0, 1):
+        raise RuntimeError(f"pamarm simulate failed: {proc.stderr.strip()}")
+    return wall, proc.stderr
+
+
 def measure_cold(rig_args: list[str], repeat: int, workdir: Path) -> float:
-    """Median wall time [s] of a whole ``pamarm simulate --out DIR`` process."""
+    """Median wall time [s] of a whole ``pamarm simulate --out DIR`` process (cached kernel)."""
     times = []
     for i in range(repeat):
         out = workdir / f"cold{i}"
-        t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "pamarm.cli", "simulate", *rig_args, "--out", str(out)],
-                              capture_output=True, text=True)
-        times.append(time.perf_counter() - t0)
-        if proc.returncode not in (0, 1) or not (out / "metrics.json").is_file():
-            raise RuntimeError(f"pamarm simulate failed: {proc.stderr.strip()}")
+        times.append(_simulate_process(rig_args, ["--out", str(out)])[0])
+        if not (out / "metrics.json").is_file():
+            raise RuntimeError("pamarm simulate wrote no metrics.json")
     return statistics.median(times)
+
+
+def measure_process_start(rig_args: list[str], repeat: int) -> float:
+    """Median wall time [s] of a whole ``pamarm simulate --json`` process (cached kernel): the
+    start of a later process, its imports, the cache load, the run."""
+    return statistics.median(_simulate_process(rig_args, ["--json"])[0] for _ in range(repeat))
+
+
+def measure_first_run(rig_args: list[str], workdir: Path) -> dict:
+    """Wall time [s] of a ``pamarm simulate --json`` process whose numba cache is empty (the first
+    run after an install), with its stderr on a pseudo-terminal as at a shell, and whether it said
+    it was compiling."""
+    import pty
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(workdir / "empty-numba-cache"))
+    master, slave = pty.openpty()
+    try:
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "pamarm.cli", "simulate", *rig_args, "--json"],
+                              stdout=subprocess.DEVNULL, stderr=slave, env=env)
+        wall = time.perf_counter() - t0
+        os.set_blocking(master, False)
+        try:
+            err = os.read(master, 65536).decode(errors="replace")
+        except (BlockingIOError, OSError):
+            err = ""
+    finally:
+        os.close(slave)
+        os.close(master)
+    if proc.returncode not in (0, 1):
+        raise RuntimeError(f"pamarm simulate failed: {err.strip()}")
+    return {"first_run_s": wall, "first_run_says_compiling": "compiling" in err}
 
 
 def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir: Path) -> dict:
@@ -133,7 +180,8 @@ def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir:
     if proc.returncode != 0:
         raise RuntimeError(f"pamarm sweep failed: {proc.stderr.strip()}")
     report = json.loads(proc.stdout)
-    return {"sweep_runs_per_s": report["runs_per_s"], "sweep_peak_mb": report["peak_mb"],
+    return {"sweep_runs_per_s": report["runs_per_s"], "sweep_runs_per_s_per_core": report["runs_per_s"] / report["workers"],
+            "sweep_peak_mb": report["peak_mb"],
             "sweep_cases": report["cases"], "sweep_ok": report["ok"], "sweep_workers": report["workers"],
             "sweep_seconds": report["seconds"], "sweep_process_s": wall}
 
@@ -155,28 +203,54 @@ def run(args) -> int:
     with tempfile.TemporaryDirectory(prefix="pamarm-bench-") as tmp:
         _say(f"cold 'pamarm simulate --out': {args.cold_repeat} process(es)")
         fig["cold_simulate_s"] = measure_cold(rig_args, args.cold_repeat, Path(tmp))
+        _say(f"process start, 'pamarm simulate --json': {args.cold_repeat} process(es)")
+        fig["process_start_s"] = measure_process_start(rig_args, args.cold_repeat)
+        if not args.no_first_run:
+            _say("first run: 'pamarm simulate --json' with an empty numba cache (compiles the kernel)")
+            fig.update(measure_first_run(rig_args, Path(tmp)))
         _say(f"sweep: {args.sweep_cases} Monte Carlo cases")
         fig.update(measure_sweep(rig_args, args.sweep_cases, args.workers, Path(tmp)))
     fig["targets"] = TARGETS
     if args.json:
         sys.stdout.write(json.dumps(fig) + "\n")
         return 0
-    paper = abs(fig["duration_s"] - 6.0) < 1e-9
-    ok = lambda good: ("meets" if good else "misses") if paper else "targets are for 6 s:"  # noqa: E731
-    lines = [
-        f"pamarm bench: {fig['cores']} usable cores, {fig['duration_s']:g} s simulated at dt {fig['dt_s']:g} s "
-        f"({fig['steps']} steps)",
-        f"  warm run, compiled kernel     {fig['single_run_ms']:9.3f} ms  best of {args.repeat} (median "
-        f"{fig['single_run_median_ms']:.3f} ms, {fig['ns_per_step']:.1f} ns/step; {ok(fig['single_run_ms'] <= 2.5)} "
-        f"the 2.5 ms target)",
-        f"  warm run, whole simulate()    {fig['single_simulate_ms']:9.3f} ms  (set-up, kernel, metrics)",
-        f"  solve_ivp LSODA rtol 1e-6     {fig['solve_ivp_ms']:9.1f} ms  -> kernel {fig['speedup_vs_solve_ivp']:.0f}x "
-        f"faster ({ok(fig['speedup_vs_solve_ivp'] >= 100)} the 100x target; whole call "
-        f"{fig['speedup_vs_solve_ivp_whole_call']:.0f}x)",
-        f"  cold 'pamarm simulate --out'  {fig['cold_simulate_s']:9.3f} s   median of {args.cold_repeat} "
-        f"({ok(fig['cold_simulate_s'] <= 3.0)} the 3 s target)",
-        f"  sweep of {fig['sweep_cases']} cases           {fig['sweep_runs_per_s']:9.1f} runs/s on "
-        f"{fig['sweep_workers']} workers, peak memory {fig['sweep_peak_mb']:.0f} MB",
-    ]
-    sys.stdout.write("\n".join(lines) + "\n")
+    sys.stdout.write("\n".join(report_lines(fig, args)) + "\n")
     return 0
+
+
+def report_lines(fig: dict, args) -> list[str]:
+    """The figures in words, each with its target."""
+    paper = abs(fig["duration_s"] - 6.0) < 1e-9
+
+    def verdict(key: str, value: float) -> str:
+        if not paper:
+            return "targets are for the 6 s paper case"
+        target = TARGETS[key]
+        good = value >= target if key in ("speedup_vs_solve_ivp", "sweep_runs_per_s_per_core") else value <= target
+        return f"{'meets' if good else 'misses'} the target, {'>=' if key.startswith(('speed', 'sweep')) else '<='} {target:g}"
+
+    lines = [
+        f"pamarm bench: {fig['cores']} usable cores, {fig['duration_s']:g} s simulated, scheme {fig['scheme']} at dt "
+        f"{fig['dt_s']:g} s ({fig['steps']} steps)",
+        f"  warm run, compiled kernel     {fig['single_run_ms']:9.3f} ms  best of {args.repeat} (median "
+        f"{fig['single_run_median_ms']:.3f} ms, {fig['ns_per_step']:.1f} ns/step; "
+        f"{verdict('single_run_ms', fig['single_run_ms'])} ms)",
+        f"  warm run, whole simulate()    {fig['single_simulate_ms']:9.3f} ms  (set-up, kernel, result; "
+        f"{verdict('single_simulate_ms', fig['single_simulate_ms'])} ms)",
+        f"  solve_ivp LSODA rtol 1e-6     {fig['solve_ivp_ms']:9.1f} ms  -> kernel {fig['speedup_vs_solve_ivp']:.0f}x "
+        f"faster ({verdict('speedup_vs_solve_ivp', fig['speedup_vs_solve_ivp'])}x; whole call "
+        f"{fig['speedup_vs_solve_ivp_whole_call']:.0f}x)",
+        f"  cold 'pamarm simulate --out'  {fig['cold_simulate_s']:9.3f} s   median of {args.cold_repeat} (imports, "
+        f"cache load, run, CSV, JSON, TOML, PNG)",
+        f"  process start ('--json')      {fig['process_start_s']:9.3f} s   median of {args.cold_repeat} "
+        f"({verdict('process_start_s', fig['process_start_s'])} s)",
+    ]
+    if "first_run_s" in fig:
+        lines.append(f"  first run, empty cache        {fig['first_run_s']:9.3f} s   (compiles the kernel; "
+                     f"{'said so' if fig['first_run_says_compiling'] else 'did NOT say so'}; "
+                     f"{verdict('first_run_s', fig['first_run_s'])} s)")
+    lines.append(f"  sweep of {fig['sweep_cases']} cases           {fig['sweep_runs_per_s']:9.1f} runs/s on "
+                 f"{fig['sweep_workers']} workers ({fig['sweep_runs_per_s_per_core']:.0f} a core; "
+                 f"{verdict('sweep_runs_per_s_per_core', fig['sweep_runs_per_s_per_core'])}), peak memory "
+                 f"{fig['sweep_peak_mb']:.0f} MB")
+    return lines

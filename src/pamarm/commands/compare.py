@@ -50,33 +50,37 @@ def progress_printer(label: str, estimate: bool = False):
 
 
 def parse_laws(text: str | None) -> list[str] | None:
-    from pamarm.control.laws import LAW_IDS
+    from pamarm.control.registry import LAW_NAMES
     from pamarm.params import ParameterError
 
     if text is None:
         return None
     laws = [t.strip() for t in text.split(",") if t.strip()]
     for law in laws:
-        if law not in LAW_IDS:
-            raise ParameterError(f"--laws {text}: unknown brake law {law!r}; known: {', '.join(LAW_IDS)}")
+        if law not in LAW_NAMES:
+            raise ParameterError(f"--laws {text}: unknown brake law {law!r}; known: {', '.join(LAW_NAMES)}")
     if not laws:
-        raise ParameterError(f"--laws {text!r}: name at least one brake law; known: {', '.join(LAW_IDS)}")
+        raise ParameterError(f"--laws {text!r}: name at least one brake law; known: {', '.join(LAW_NAMES)}")
     return laws
 
 
 def run(args) -> int:
-    from pamarm.study import compare as C
     from pamarm.io.output import atomic_write_text, json_safe, prepare_dir
+    from pamarm.study import compare as C
+    from pamarm.study import tables as TB
+    from pamarm.study.driver import driver_summary
+    from pamarm.study.findings import findings
+    from pamarm.study.scenarios import load_scenarios
 
     rig = rig_from_args(args)
     laws = parse_laws(args.laws)
-    scenarios = C.load_scenarios(args.scenarios) if args.scenarios else None
+    scenarios = load_scenarios(args.scenarios) if args.scenarios else None
     if args.out:
         out = prepare_dir(args.out, ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png",
                                      "responses.png", "driver.png", "runs.parquet"))
     result = C.compare(rig, scenarios, laws, sweep=not args.no_sweep, progress=progress_printer("compare"))
-    table = C.markdown_table(result)
-    notes = result.findings()
+    table = TB.markdown_table(result)
+    notes = findings(result)
     document = {
         "command": ["pamarm", *sys.argv[1:]],
         "scenarios": [s.describe() for s in result.scenarios],
@@ -85,15 +89,15 @@ def run(args) -> int:
         "best": {law: s for law, s in result.best.items()},
         "summary": result.summary,
         "findings": notes,
-        "driver": C.driver_summary(rig),
+        "driver": driver_summary(rig),
     }
     document = json_safe(document)
     if args.out:
-        h, rows = C.runs_table(result)
-        atomic_write_text(out / "runs.csv", C.csv_text(h, rows))
+        h, rows = TB.runs_table(result)
+        atomic_write_text(out / "runs.csv", TB.csv_text(h, rows))
         _parquet(out / "runs.parquet", h, rows)
-        h, rows = C.summary_table(result)
-        atomic_write_text(out / "summary.csv", C.csv_text(h, rows))
+        h, rows = TB.summary_table(result)
+        atomic_write_text(out / "summary.csv", TB.csv_text(h, rows))
         md = ["# Brake laws compared", "",
               f"{len(result.scenarios)} scenarios; every metric divided by the brake-off run of the same scenario; "
               "each law at the setting of its sweep with the lowest J_v/off + J_e/off (the paper's reference last).",
@@ -102,10 +106,12 @@ def run(args) -> int:
         atomic_write_text(out / "comparison.json", json.dumps(document, indent=2) + "\n")
         if not args.no_plot:
             from pamarm.plotting import save_figure
+            from pamarm.study.comparison_figures import pareto_figure, response_panels
+            from pamarm.study.driver import driver_figure
 
-            save_figure(C.pareto_figure(result), out / "pareto.png")
-            save_figure(C.response_panels(rig, result), out / "responses.png")
-            save_figure(C.driver_figure(rig), out / "driver.png")
+            save_figure(pareto_figure(result), out / "pareto.png")
+            save_figure(response_panels(rig, result), out / "responses.png")
+            save_figure(driver_figure(rig), out / "driver.png")
     if args.json:
         sys.stdout.write(json.dumps(document) + "\n")
     else:

@@ -67,10 +67,10 @@ def run(args) -> int:
     tty.setraw(slave)
     tty.setraw(master)
     port = os.ttyname(slave)
+    link = FdLink(master)
+    plant = RealtimePlant(rig, link, fault=fault, lockstep=args.lockstep)  # compiles the stepping: then announce
     sys.stdout.write(port + "\n")
     sys.stdout.flush()
-    link = FdLink(master)
-    plant = RealtimePlant(rig, link, fault=fault, lockstep=args.lockstep)
     try:
         for i in range(args.connections):
             why = plant.serve(hello_timeout=args.wait, pre_step=args.settle)

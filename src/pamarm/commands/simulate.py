@@ -34,7 +34,12 @@ def run(args) -> int:
         code = 1
     command = ["pamarm", *sys.argv[1:]]
     if args.out:
-        write_result(result, args.out, command=command, plot=not args.no_plot)
+        png = None
+        if not args.no_plot:
+            from pamarm.plotting import response_png
+
+            png = response_png(result)
+        write_result(result, args.out, command=command, figure_png=png)
     s = summary(result, command)
     if args.json:
         sys.stdout.write(json.dumps(s) + "\n")

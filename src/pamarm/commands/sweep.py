@@ -68,6 +68,19 @@ class _Progress:
             self.bar.close()
 
 
+def _load_kernel(rig) -> None:
+    """Compile (or load) the kernel in this process, once, before the workers fork: they inherit
+    it instead of each loading or compiling it."""
+    from pamarm.params import PamarmError
+    from pamarm.sim.setup import Setup
+
+    try:
+        setup = Setup(rig.replace(sim={"duration": rig.controller.sample_period}))
+    except PamarmError:  # the base case itself may not be realisable; the cases say so themselves
+        return
+    setup.run_kernel(setup.output(record=False))
+
+
 def run(args) -> int:
     from pamarm.study import sweep as W
 
@@ -77,6 +90,8 @@ def run(args) -> int:
     series = [s.strip() for item in args.series for s in item.split(",") if s.strip()]
     spec = W.build_spec(rig, grid, samples, n=args.n, seed=args.seed, design=args.design, chunk_size=args.chunk_size,
                         series=series, series_every=args.series_every)
+    if not args.scheduler:
+        _load_kernel(rig)
     progress = _Progress(args.quiet)
     try:
         report = W.run_sweep(spec, args.out, workers=args.workers, executor=args.executor, scheduler=args.scheduler,

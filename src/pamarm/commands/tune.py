@@ -22,8 +22,9 @@ def _weights(text: str):
 
 
 def add_parser(sub) -> None:
-    from pamarm.control.laws import LAW_IDS
+    from pamarm.control.registry import LAWS, describe_laws
 
+    tunable = tuple(k for k, law in LAWS.items() if law.free)
     p = sub.add_parser(
         "tune", help="tune a brake law's free parameter over a scenario set",
         description="Optimise a brake law's free parameter (theta_alpha for the energy law) for a weighted objective "
@@ -32,8 +33,8 @@ def add_parser(sub) -> None:
                     "the optimum, the landscape and the spread of the per-scenario optima. --target, --stiffness and --load "
                     "change the rig's own case (the one --paper tunes).")
     add_rig_options(p, controller=False)
-    p.add_argument("--law", default="energy", choices=tuple(k for k in LAW_IDS if k != "none"),
-                   help="brake law to tune (default: energy)")
+    p.add_argument("--law", default="energy", choices=tunable, metavar="NAME",
+                   help=f"brake law to tune (default: energy): {describe_laws(exclude=('none',))}")
     p.add_argument("--param", metavar="KEY", help="controller key to tune (default: the law's first free parameter)")
     p.add_argument("--scenarios", metavar="FILE", help="TOML file of [[scenario]] tables (as for pamarm compare)")
     p.add_argument("--paper", action="store_true", help="tune on the rig's own case (the paper's) only")
@@ -49,22 +50,24 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from pamarm.study import compare as C
-    from pamarm.study import tune as T
     from pamarm.commands.compare import progress_printer
+    from pamarm.control.registry import get_law
     from pamarm.io.output import atomic_write_text, json_safe, prepare_dir
     from pamarm.params import ParameterError
+    from pamarm.study import tune as T
+    from pamarm.study.scenarios import default_scenarios, load_scenarios
+    from pamarm.study.tables import csv_text
 
     rig = rig_from_args(args)
     if args.paper and args.scenarios:
         raise ParameterError("--paper and --scenarios exclude each other")
     if args.paper:
-        scenarios = C.default_scenarios(rig)[:1]
+        scenarios = default_scenarios(rig)[:1]
     elif args.scenarios:
-        scenarios = C.load_scenarios(args.scenarios)
+        scenarios = load_scenarios(args.scenarios)
     else:
         scenarios = None
-    fps = C.FREE_PARAMETERS.get(args.law, ())
+    fps = get_law(args.law).free
     fp = next((p for p in fps if p.key == args.param), fps[0] if fps else None) if fps else None
     scale = fp.scale if fp is not None else 1.0
     for name in ("lower", "upper"):
@@ -84,7 +87,7 @@ def run(args) -> int:
                   "set_objective", *[s.name for s in result.scenarios]]
         rows = [[result.parameter.display(x), result.set_objective[i], *result.landscape[:, i]]
                 for i, x in enumerate(result.grid)]
-        atomic_write_text(out / "landscape.csv", C.csv_text(header, rows))
+        atomic_write_text(out / "landscape.csv", csv_text(header, rows))
         if not args.no_plot:
             from pamarm.plotting import save_figure
 

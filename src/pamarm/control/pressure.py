@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from pamarm.models.arm import contractions
 from pamarm.models.muscle import MuscleTable
-from pamarm.params import DEG, PamarmError, Rig
+from pamarm.errors import PamarmError
+from pamarm.units import RAD_PER_DEG
+
+if TYPE_CHECKING:  # the rig is read by attribute: control sits below the parameter sets
+    from pamarm.params import Rig
 
 
 class InfeasibleError(PamarmError, ValueError):
@@ -40,6 +43,24 @@ class PressureSet:
     area_slope_extensor: float  # Ka2 [m]
 
 
+def table_values(table: MuscleTable, eps: float) -> tuple[float, float, float, float]:
+    """(a, b, Ka, kb) of ``table`` at contraction ``eps``: linear interpolation on its uniform grid,
+    ε clamped to it (as :meth:`MuscleTable.interpolate`, for one point without NumPy's overhead)."""
+    n = table.n
+    e = min(max(float(eps), table.eps_min), table.eps_max)
+    s = (e - table.eps_min) * ((n - 1) / (table.eps_max - table.eps_min))
+    i = min(int(s), n - 2)
+    w = s - i
+    return tuple(float(col[i] + w * (col[i + 1] - col[i]))
+                 for col in (table.area, table.resistance, table.area_slope, table.resistance_slope))
+
+
+def _solve2(a11: float, a12: float, a21: float, a22: float, b1: float, b2: float) -> tuple[float, float]:
+    """The solution of the 2x2 system [[a11, a12], [a21, a22]] x = (b1, b2), by Cramer's rule."""
+    det = a11 * a22 - a12 * a21
+    return (b1 * a22 - a12 * b2) / det, (a11 * b2 - a21 * b1) / det
+
+
 def solve_pressures(rig: Rig, table: MuscleTable, angle: float, stiffness: float) -> PressureSet:
     """The two gauge pressures that hold ``angle`` [rad] with joint stiffness ``stiffness`` [N m/rad]."""
     a_, m = rig.arm, rig.muscle
@@ -49,35 +70,34 @@ def solve_pressures(rig: Rig, table: MuscleTable, angle: float, stiffness: float
         lo, hi = CONTRACTION_RANGE
         if not lo < e < hi:
             raise InfeasibleError(
-                f"angle {angle / DEG:.4g} deg puts the {side} muscle at contraction {e:.4f}, "
+                f"angle {angle / RAD_PER_DEG:.4g} deg puts the {side} muscle at contraction {e:.4f}, "
                 f"outside the model's range ({lo}, {hi}); change task.target or arm geometry"
             )
-    a1, b1, ka1, kb1, _ = (float(v) for v in table.interpolate(e1))
-    a2, b2, ka2, kb2, _ = (float(v) for v in table.interpolate(e2))
+    a1, b1, ka1, kb1 = table_values(table, e1)
+    a2, b2, ka2, kb2 = table_values(table, e2)
     torque = rig.gravity_moment * math.sin(angle)
-    lhs = np.array([[r * n_p * a1, -r * n_p * a2], [r * r * n_p * ka1, r * r * n_p * ka2]])
-    rhs = np.array([torque + r * n_p * (b1 - b2), stiffness + r * r * n_p * (kb1 + kb2)])
-    p1, p2 = np.linalg.solve(lhs, rhs)
+    p1, p2 = _solve2(r * n_p * a1, -r * n_p * a2, r * r * n_p * ka1, r * r * n_p * ka2,
+                     torque + r * n_p * (b1 - b2), stiffness + r * r * n_p * (kb1 + kb2))
     pmax = rig.pneumatics.max_pressure
     for side, p in (("flexor", p1), ("extensor", p2)):
         if p < 0.0:
             raise InfeasibleError(
-                f"holding {angle / DEG:.4g} deg with stiffness {stiffness * DEG:.4g} N m/deg needs "
+                f"holding {angle / RAD_PER_DEG:.4g} deg with stiffness {stiffness * RAD_PER_DEG:.4g} N m/deg needs "
                 f"{p / 1e3:.1f} kPa in the {side} muscle, below 0 kPa; raise task.stiffness"
             )
         if p > pmax:
             raise InfeasibleError(
-                f"holding {angle / DEG:.4g} deg with stiffness {stiffness * DEG:.4g} N m/deg needs "
+                f"holding {angle / RAD_PER_DEG:.4g} deg with stiffness {stiffness * RAD_PER_DEG:.4g} N m/deg needs "
                 f"{p / 1e3:.1f} kPa in the {side} muscle, above pneumatics.max_pressure = {pmax / 1e3:.0f} kPa"
             )
     # the static model must actually pull (a P > b) on both sides for the linear solve to hold
     for side, a, b, p in (("flexor", a1, b1, p1), ("extensor", a2, b2, p2)):
         if a * p - b <= 0.0:
             raise InfeasibleError(
-                f"at {angle / DEG:.4g} deg the {side} muscle would be slack ({p / 1e3:.1f} kPa does not "
+                f"at {angle / RAD_PER_DEG:.4g} deg the {side} muscle would be slack ({p / 1e3:.1f} kPa does not "
                 f"overcome its rubber resistance {b:.1f} N); raise task.stiffness"
             )
-    return PressureSet(float(p1), float(p2), float(e1), float(e2), ka1, ka2)
+    return PressureSet(p1, p2, float(e1), float(e2), ka1, ka2)
 
 
 def feasible_stiffness(rig: Rig, table: MuscleTable, angle: float) -> tuple[float, float] | None:
@@ -93,11 +113,11 @@ def feasible_stiffness(rig: Rig, table: MuscleTable, angle: float) -> tuple[floa
     lo_eps, hi_eps = CONTRACTION_RANGE
     if not (lo_eps < e1 < hi_eps and lo_eps < e2 < hi_eps):
         return None
-    a1, b1, ka1, kb1, _ = (float(v) for v in table.interpolate(e1))
-    a2, b2, ka2, kb2, _ = (float(v) for v in table.interpolate(e2))
-    lhs = np.array([[r * n_p * a1, -r * n_p * a2], [r * r * n_p * ka1, r * r * n_p * ka2]])
-    base = np.linalg.solve(lhs, [rig.gravity_moment * math.sin(angle) + r * n_p * (b1 - b2), r * r * n_p * (kb1 + kb2)])
-    slope = np.linalg.solve(lhs, [0.0, 1.0])
+    a1, b1, ka1, kb1 = table_values(table, e1)
+    a2, b2, ka2, kb2 = table_values(table, e2)
+    lhs = (r * n_p * a1, -r * n_p * a2, r * r * n_p * ka1, r * r * n_p * ka2)
+    base = _solve2(*lhs, rig.gravity_moment * math.sin(angle) + r * n_p * (b1 - b2), r * r * n_p * (kb1 + kb2))
+    slope = _solve2(*lhs, 0.0, 1.0)
     lo, hi = 1e-3, 1e3  # the bounds of task.stiffness
     pmax = rig.pneumatics.max_pressure
     # each constraint c + d S >= 0
@@ -117,10 +137,10 @@ def _infeasible_task(rig: Rig, table: MuscleTable, name: str, angle: float, exc:
     stiffness = rig.task.stiffness
     span = feasible_stiffness(rig, table, angle)
     if span is None:
-        allowed = f"no task.stiffness is feasible at {angle / DEG:.4g} deg"
+        allowed = f"no task.stiffness is feasible at {angle / RAD_PER_DEG:.4g} deg"
     else:
-        allowed = f"feasible task.stiffness at {angle / DEG:.4g} deg: {span[0] * DEG:.4g} to {span[1] * DEG:.4g} N m/deg"
-    return InfeasibleError(f"task.{name} = {angle / DEG:.4g} deg with task.stiffness = {stiffness * DEG:.4g} N m/deg "
+        allowed = f"feasible task.stiffness at {angle / RAD_PER_DEG:.4g} deg: {span[0] * RAD_PER_DEG:.4g} to {span[1] * RAD_PER_DEG:.4g} N m/deg"
+    return InfeasibleError(f"task.{name} = {angle / RAD_PER_DEG:.4g} deg with task.stiffness = {stiffness * RAD_PER_DEG:.4g} N m/deg "
                            f"is infeasible: {exc}; {allowed}")
 
 

@@ -12,7 +12,6 @@ import numpy as np
 
 from pamarm._files import OutputError, atomic_output  # noqa: F401 (OutputError: re-exported)
 from pamarm.io.config import rig_hash, rig_to_toml
-from pamarm.params import PamarmError
 from pamarm.sim import signals as S
 
 
@@ -82,14 +81,14 @@ def summary(result, command: list[str] | None = None) -> dict:
     return json_safe(out)
 
 
-def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, plot: bool = True) -> Path:
-    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and ``response.png`` into ``out_dir``."""
+def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, figure_png: bytes | None = None) -> Path:
+    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and, if given, the PNG bytes of
+    its figure as ``response.png`` into ``out_dir`` (the figure is drawn by the caller:
+    :func:`pamarm.plotting.response_png`)."""
     d = prepare_dir(out_dir, RESULT_FILES)
     atomic_write_text(d / "timeseries.csv", timeseries_csv(result.data))
     atomic_write_text(d / "metrics.json", json.dumps(summary(result, command), indent=2) + "\n")
     atomic_write_text(d / "config.toml", rig_to_toml(result.rig))
-    if plot:
-        from pamarm.plotting import response_figure, save_figure
-
-        save_figure(response_figure(result), d / "response.png")
+    if figure_png is not None:
+        atomic_write_bytes(d / "response.png", figure_png)
     return d

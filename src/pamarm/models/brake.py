@@ -3,7 +3,7 @@
 from pamarm._jit import jit
 
 
-@jit(inline="always")
+@jit
 def interp_map(x, xs, ys):
     """Piecewise-linear map through (xs, ys), clamped at the ends (xs increasing)."""
     n = xs.shape[0]
@@ -18,7 +18,7 @@ def interp_map(x, xs, ys):
     return ys[i] + w * (ys[i + 1] - ys[i])
 
 
-@jit(inline="always")
+@jit
 def voltage_for_yield_torque(torque, map_voltage, map_yield):
     """Inverse drive map: the lowest command voltage giving yield torque ``torque`` (clamped)."""
     n = map_yield.shape[0]

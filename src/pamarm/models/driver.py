@@ -14,50 +14,60 @@ Two drivers, selected by ``brake.driver``:
   The integrator stops while the voltage is saturated in the direction of the error
   (anti-windup).
 
-The drivers are pure compiled functions of a flat parameter vector ``dp`` and a mutable state
-``ds`` so that the simulation kernel calls them in place of its coil update.
+The drivers are pure compiled functions of a parameter record (:class:`Driver`) and a state record
+(:class:`DriverState`), both passed by value, so that every integrator steps the drive the same way.
+The driver steps at its own step ``Driver.dt``, which the integrator chooses (the integration step,
+or a fraction of it).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from pamarm._jit import jit
-from pamarm.params import BrakeParams, ParameterError
+from pamarm.errors import ParameterError
 
 DRIVER_VOLTAGE, DRIVER_CURRENT = 0, 1
 DRIVER_IDS = {"voltage": DRIVER_VOLTAGE, "current": DRIVER_CURRENT}
 
-# driver parameter vector
-(DP_MODE, DP_RESISTANCE, DP_SUPPLY, DP_KP, DP_KI, DP_RATED_CURRENT, DP_YIELD_SPAN, DP_DECAY_COIL,
- DP_DECAY_ELECTRIC, DP_DT) = range(10)
-DP_SIZE = 10
-# driver state vector: coil current [A], integrator of the PI loop [V]
-DS_CURRENT, DS_INTEGRAL = 0, 1
-DS_SIZE = 2
+
+class Driver(NamedTuple):
+    """The brake drive for a driver step ``dt`` (SI)."""
+
+    mode: int  # DRIVER_VOLTAGE or DRIVER_CURRENT
+    resistance: float  # R [ohm]
+    supply: float  # V_s [V]
+    gain_p: float  # K_p [V/A]
+    gain_i: float  # K_i [V/(A s)]
+    rated_current: float  # I_rated [A]
+    yield_span: float  # T_max - T_off [N m]
+    coil_time_constant: float  # tau_c of the voltage drive [s]
+    decay_coil: float  # exp(-dt/tau_c)
+    decay_electric: float  # exp(-dt R/L)
+    dt: float  # the driver's step [s]
 
 
-def driver_vector(brake: BrakeParams, dt: float) -> np.ndarray:
-    """Pack the drive of ``brake`` for an integration step ``dt``.
+class DriverState(NamedTuple):
+    """The current driver's memory: coil current [A] and the PI loop's integrator [V]."""
+
+    current: float
+    integral: float
+
+
+DRIVER_AT_REST = DriverState(0.0, 0.0)
+
+
+def driver_record(brake, dt: float) -> Driver:
+    """The drive of ``brake`` (a :class:`~pamarm.params.BrakeParams`) for a driver step ``dt``.
 
     Raises :class:`ParameterError` if the current loop's proportional gain makes the sampled loop
     unstable at this step (the loop gain per step must stay below 2).
     """
-    dp = np.zeros(DP_SIZE)
-    dp[DP_MODE] = DRIVER_IDS[brake.driver]
-    dp[DP_RESISTANCE] = brake.coil_resistance
-    dp[DP_SUPPLY] = brake.supply_voltage
-    dp[DP_KP] = brake.current_gain_p
-    dp[DP_KI] = brake.current_gain_i
-    dp[DP_RATED_CURRENT] = brake.rated_current
-    dp[DP_YIELD_SPAN] = brake.max_torque - brake.off_torque
-    dp[DP_DECAY_COIL] = math.exp(-dt / brake.coil_time_constant)
     decay = math.exp(-dt * brake.coil_resistance / brake.coil_inductance)
-    dp[DP_DECAY_ELECTRIC] = decay
-    dp[DP_DT] = dt
     if brake.driver == "current":
         # i_{k+1} = a i_k + (1 − a) v_k / R with v_k = K_p (i* − i_k): stable while a − (1 − a) K_p/R > −1
         limit = brake.coil_resistance * (1.0 + decay) / (1.0 - decay)
@@ -71,11 +81,23 @@ def driver_vector(brake: BrakeParams, dt: float) -> np.ndarray:
                 f"brake.supply_voltage = {brake.supply_voltage:g} V is below R I_rated = "
                 f"{brake.coil_resistance * brake.rated_current:g} V: the driver cannot reach the rated current"
             )
-    return dp
+    return Driver(
+        mode=DRIVER_IDS[brake.driver],
+        resistance=brake.coil_resistance,
+        supply=brake.supply_voltage,
+        gain_p=brake.current_gain_p,
+        gain_i=brake.current_gain_i,
+        rated_current=brake.rated_current,
+        yield_span=brake.max_torque - brake.off_torque,
+        coil_time_constant=brake.coil_time_constant,
+        decay_coil=math.exp(-dt / brake.coil_time_constant),
+        decay_electric=decay,
+        dt=dt,
+    )
 
 
 @functools.lru_cache(maxsize=64)
-def nominal_time_constant(brake: BrakeParams) -> float:
+def nominal_time_constant(brake) -> float:
     """Small-signal time constant of the drive [s]: τ_c for the voltage drive; for the current
     driver the 63 % time of a small (5 %) command step, simulated finely (about L/(R + K_p) while
     the integral gain is small)."""
@@ -86,55 +108,56 @@ def nominal_time_constant(brake: BrakeParams) -> float:
     return tau if math.isfinite(tau) and tau > 0 else brake.coil_inductance / brake.coil_resistance
 
 
-@jit(inline="always")
-def driver_step(dp, ds, yield_torque, yield_cmd):
-    """Advance the drive by one step with the yield command held; returns the new yield torque."""
-    if dp[DP_MODE] == DRIVER_VOLTAGE:
-        return yield_cmd + (yield_torque - yield_cmd) * dp[DP_DECAY_COIL]
-    span = dp[DP_YIELD_SPAN]
-    rated = dp[DP_RATED_CURRENT]
-    resistance = dp[DP_RESISTANCE]
-    supply = dp[DP_SUPPLY]
+@jit
+def driver_step(d, ds, yield_torque, yield_cmd):
+    """Advance the drive by one driver step with the yield command held: (new yield torque, new
+    :class:`DriverState`)."""
+    if d.mode == DRIVER_VOLTAGE:
+        return yield_cmd + (yield_torque - yield_cmd) * d.decay_coil, ds
+    span = d.yield_span
+    rated = d.rated_current
+    resistance = d.resistance
+    supply = d.supply
     reference = rated * min(max(yield_cmd / span, 0.0), 1.0)
-    current = ds[DS_CURRENT]
+    current = ds.current
+    integral = ds.integral
     error = reference - current
-    unsaturated = resistance * reference + dp[DP_KP] * error + ds[DS_INTEGRAL]
+    unsaturated = resistance * reference + d.gain_p * error + integral
     voltage = min(max(unsaturated, -supply), supply)
     if voltage == unsaturated or (unsaturated > supply and error < 0.0) or (unsaturated < -supply and error > 0.0):
-        ds[DS_INTEGRAL] = min(max(ds[DS_INTEGRAL] + dp[DP_KI] * error * dp[DP_DT], -supply), supply)
+        integral = min(max(integral + d.gain_i * error * d.dt, -supply), supply)
     # exact R-L update for the held voltage: i -> v/R + (i − v/R) exp(−R dt/L)
     steady = voltage / resistance
-    current = steady + (current - steady) * dp[DP_DECAY_ELECTRIC]
-    ds[DS_CURRENT] = current
-    return span * min(abs(current) / rated, 1.0)
+    current = steady + (current - steady) * d.decay_electric
+    return span * min(abs(current) / rated, 1.0), DriverState(current, integral)
 
 
 @jit
-def _step_response(dp, ds, command, n):
+def _step_response(d, command, n):
     out = np.empty(n + 1)
     y = 0.0
+    ds = DRIVER_AT_REST
     out[0] = y
     for k in range(n):
-        y = driver_step(dp, ds, y, command[k])
+        y, ds = driver_step(d, ds, y, command[k])
         out[k + 1] = y
     return out
 
 
-def step_response(brake: BrakeParams, dt: float, duration: float = 0.2, level: float = 1.0):
+def step_response(brake, dt: float, duration: float = 0.2, level: float = 1.0):
     """The yield torque's response to a command step from 0 to ``level``·(T_max − T_off) at t = 0 and
     back to 0 at ``duration``/2. Returns (time, yield torque, command) arrays."""
-    dp = driver_vector(brake, dt)
+    d = driver_record(brake, dt)
     n = int(round(duration / dt))
     span = brake.max_torque - brake.off_torque
     command = np.zeros(n)
     command[: n // 2] = level * span
-    ds = np.zeros(DS_SIZE)
-    y = _step_response(dp, ds, command, n)
+    y = _step_response(d, command, n)
     t = np.arange(n + 1) * dt
     return t, y, np.append(command, 0.0)
 
 
-def response_times(brake: BrakeParams, dt: float, duration: float = 0.2, level: float = 1.0) -> dict[str, float]:
+def response_times(brake, dt: float, duration: float = 0.2, level: float = 1.0) -> dict[str, float]:
     """63 % rise time after the switch-on step and 63 % fall time after the switch-off [s]."""
     t, y, cmd = step_response(brake, dt, duration, level)
     half = len(cmd) // 2

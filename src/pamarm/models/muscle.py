@@ -254,7 +254,7 @@ from pamarm._jit import jit  # noqa: E402
 TABLE_AREA, TABLE_RESISTANCE, TABLE_AREA_SLOPE, TABLE_RESISTANCE_SLOPE, TABLE_VOLUME = range(5)
 
 
-@jit(inline="always")
+@jit
 def table_row(table, eps_min, inv_step, eps):
     """Linear interpolation of the packed (5, n) table at ``eps`` (uniform grid, no search)."""
     n = table.shape[1]
@@ -274,7 +274,7 @@ def table_row(table, eps_min, inv_step, eps):
     return a, b, ka, kb, v
 
 
-@jit(inline="always")
+@jit
 def muscle_state(table, eps_min, eps_max, inv_step, fibre_stiffness, total_length, n_p, gauge_pressure, eps):
     """Force [N], volume [m³], dV/dx [m²] and stiffness [N/m] of one side (n_p muscles).
 

@@ -1,15 +1,26 @@
 """Sensor models: encoder, velocity estimate, two load cells, two pressure sensors.
 
-A sensor frame is a flat float array indexed by the constants below; it is all a controller sees.
+A sensor frame (:class:`Frame`, passed by value to the compiled code) is all a controller sees.
 """
 
 import math
+from typing import NamedTuple
 
 from pamarm._jit import jit
 
-FRAME_ANGLE, FRAME_VELOCITY, FRAME_FORCE_FLEXOR, FRAME_FORCE_EXTENSOR, FRAME_PRESSURE_FLEXOR, FRAME_PRESSURE_EXTENSOR = range(6)
-FRAME_SIZE = 6
-FRAME_NAMES = ("angle", "velocity", "force_flexor", "force_extensor", "pressure_flexor", "pressure_extensor")
+
+class Frame(NamedTuple):
+    """What the rig's sensors read at one sample (SI; pressures gauge)."""
+
+    angle: float
+    velocity: float
+    force_flexor: float
+    force_extensor: float
+    pressure_flexor: float
+    pressure_extensor: float
+
+
+FRAME_NAMES = Frame._fields
 
 #: Column order of a pre-drawn noise array (one row per control sample): angle, two forces,
 #: two pressures (standard normal; scaled by the sensor noise levels in ``measure``).
@@ -24,11 +35,10 @@ def quantise(value, resolution):
     return resolution * math.floor(value / resolution + 0.5)
 
 
-@jit(inline="always")
-def measure(frame, theta, omega, force_flexor, force_extensor, gauge_flexor, gauge_extensor,
-            resolution, velocity_mode, previous_angle, period, noise, noise_row, angle_noise, force_noise,
-            pressure_noise):
-    """Fill ``frame`` with what the rig's sensors report for the true state.
+@jit
+def measure(theta, omega, force_flexor, force_extensor, gauge_flexor, gauge_extensor, resolution, velocity_mode,
+            previous_angle, period, noise, noise_row, angle_noise, force_noise, pressure_noise):
+    """The :class:`Frame` the rig's sensors report for the true state.
 
     velocity_mode 0: the true rate sampled (model_spec §16.9); 1: backward difference of the
     encoder angle over one period (``previous_angle``; NaN on the first sample gives 0).
@@ -41,15 +51,10 @@ def measure(frame, theta, omega, force_flexor, force_extensor, gauge_flexor, gau
         n_p1 = pressure_noise * noise[noise_row, 3]
         n_p2 = pressure_noise * noise[noise_row, 4]
     angle = quantise(theta + n_angle, resolution)
-    frame[FRAME_ANGLE] = angle
     if velocity_mode == 0:
-        frame[FRAME_VELOCITY] = omega
+        velocity = omega
     elif math.isnan(previous_angle):
-        frame[FRAME_VELOCITY] = 0.0
+        velocity = 0.0
     else:
-        frame[FRAME_VELOCITY] = (angle - previous_angle) / period
-    frame[FRAME_FORCE_FLEXOR] = force_flexor + n_f1
-    frame[FRAME_FORCE_EXTENSOR] = force_extensor + n_f2
-    frame[FRAME_PRESSURE_FLEXOR] = gauge_flexor + n_p1
-    frame[FRAME_PRESSURE_EXTENSOR] = gauge_extensor + n_p2
-    return angle
+        velocity = (angle - previous_angle) / period
+    return Frame(angle, velocity, force_flexor + n_f1, force_extensor + n_f2, gauge_flexor + n_p1, gauge_extensor + n_p2)

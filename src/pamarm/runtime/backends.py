@@ -157,7 +157,7 @@ class SimBackend(FramedBackend):
         self.sock = None
 
     def open(self, sample_period: float, command_timeout: float) -> None:
-        from pamarm.runtime.plant import serve_udp
+        from pamarm.runtime.plant import prepare, serve_udp
 
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -169,6 +169,7 @@ class SimBackend(FramedBackend):
             raise RigError("the sim backend needs a POSIX system (fork)")
         ctx = multiprocessing.get_context("fork")
         rig = self.rig.replace(controller={"sample_period": sample_period})
+        prepare(rig)  # compile the rig's stepping here: the forked rig answers HELLO at once
         self.process = ctx.Process(target=serve_udp, name="pamarm-sim-rig", daemon=True,
                                    args=(rig, rig_sock, self.sock.getsockname()[1], self.fault, self.pre_step,
                                          self.lockstep))

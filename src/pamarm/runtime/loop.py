@@ -33,16 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pamarm import metrics as M
-from pamarm.control.laws import OUT_ACTIVE, OUT_ELASTIC, OUT_KINETIC, OUT_TORQUE, BrakeController
-from pamarm.models.sensors import (
-    FRAME_ANGLE,
-    FRAME_FORCE_EXTENSOR,
-    FRAME_FORCE_FLEXOR,
-    FRAME_PRESSURE_EXTENSOR,
-    FRAME_PRESSURE_FLEXOR,
-    FRAME_SIZE,
-    FRAME_VELOCITY,
-)
+from pamarm.control.laws import BrakeController
+from pamarm.models.sensors import Frame
 from pamarm.params import Rig
 from pamarm.runtime.interface import FrameError, RigBackend, TransportError
 from pamarm.runtime.log import RUN_COLUMNS, RunLog
@@ -167,8 +159,7 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                              f"use --set sensors.velocity=difference")
     watchdog = Watchdog(rig, period, use_rig_velocity)
     # the first call compiles (or loads) the law: do it before the clock starts
-    warm = np.zeros(FRAME_SIZE)
-    brake.step(warm)
+    brake.step(Frame(0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     brake.reset()
     frame_timeout = rig.safety.frame_timeout
     max_misses = rig.safety.max_deadline_misses
@@ -178,7 +169,6 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
     data = np.zeros((total, len(RUN_COLUMNS)))
     release = np.zeros(total)
     compute = np.zeros(total)
-    vector = np.zeros(FRAME_SIZE)
     initial = (pressure.initial.flexor, pressure.initial.extensor)
 
     safe_reason = None
@@ -261,18 +251,15 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                     break
                 t_run = (k - n_pre) * period
                 try:
-                    vector[FRAME_ANGLE] = frame.angle
                     if use_rig_velocity:
-                        vector[FRAME_VELOCITY] = frame.velocity
+                        velocity = frame.velocity
                     else:  # backward difference of the encoder, as the simulation's "difference" sensor
-                        vector[FRAME_VELOCITY] = 0.0 if math.isnan(previous_angle) else (frame.angle - previous_angle) / period
+                        velocity = 0.0 if math.isnan(previous_angle) else (frame.angle - previous_angle) / period
                     previous_angle = frame.angle
-                    vector[FRAME_FORCE_FLEXOR] = frame.force_flexor
-                    vector[FRAME_FORCE_EXTENSOR] = frame.force_extensor
-                    vector[FRAME_PRESSURE_FLEXOR] = frame.pressure_flexor
-                    vector[FRAME_PRESSURE_EXTENSOR] = frame.pressure_extensor
+                    sensed = Frame(frame.angle, velocity, frame.force_flexor, frame.force_extensor, frame.pressure_flexor,
+                                   frame.pressure_extensor)
                     p1, p2 = pressure.command(t_run)
-                    volts = brake.step(vector)
+                    volts = brake.step(sensed)
                     cmd = limiter.limit(p1, p2, volts)
                 except Exception as exc:  # the controller failed: never let it take the loop down
                     trip(f"controller error: {type(exc).__name__}: {exc}", time.monotonic())
@@ -290,9 +277,9 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                     misses_in_row = 0
                 out = brake.output
                 row = data[k]
-                row[:] = (t_run, frame.angle, vector[FRAME_VELOCITY], frame.pressure_flexor, frame.pressure_extensor,
+                row[:] = (t_run, frame.angle, sensed.velocity, frame.pressure_flexor, frame.pressure_extensor,
                           cmd.p_flexor, cmd.p_extensor, frame.force_flexor, frame.force_extensor, cmd.brake,
-                          out[OUT_TORQUE], out[OUT_ELASTIC], out[OUT_KINETIC] + out[OUT_ELASTIC], out[OUT_ACTIVE],
+                          out.torque, out.elastic_energy, out.kinetic_energy + out.elastic_energy, out.active,
                           frame.angle)
                 if log is not None:
                     log.row(row, (k, t_run, now, (now - (t0 + k * period)) * 1e6,

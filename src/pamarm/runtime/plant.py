@@ -3,10 +3,11 @@
 A :class:`RealtimePlant` behaves like the rig's microcontroller: on its own monotonic clock it
 samples the sensors every period and sends a SENSOR frame, applies the newest COMMAND that arrived
 before the next sample instant (holding the last one otherwise), and enters its own safe state if
-commands stop for the handshake's command timeout. The physics are those of the simulation kernel
-(:func:`pamarm.sim.kernel.plant_step`, :func:`pamarm.sim.kernel.muscle_pair` and
-:func:`pamarm.models.sensors.measure`), with the valve dead time as the same ring of samples, so a
-run whose commands all arrive in time reproduces ``pamarm simulate`` sample for sample.
+commands stop for the handshake's command timeout. The physics are those of the simulation kernel:
+the control tick of :mod:`pamarm.sim.tick` (sensors, the valve dead time as the same ring of
+samples, the valve clip, the drive map) and the rig's fixed-step scheme
+(:func:`pamarm.sim.schemes.advance`), so a run whose commands all arrive in time reproduces
+``pamarm simulate`` sample for sample.
 
 With ``lockstep`` the rig waits for each command before it steps (its clock slips instead of the
 host's commands arriving late): a run then reproduces ``pamarm simulate`` exactly whatever the
@@ -25,44 +26,48 @@ import socket
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
-from pamarm._jit import jit
-from pamarm.models.brake import interp_map
-from pamarm.models.driver import DS_SIZE
-from pamarm.models.sensors import FRAME_SIZE, measure
+from pamarm._jit import call, jit
 from pamarm.params import PamarmError, Rig
 from pamarm.runtime import protocol as P
-from pamarm.sim import kernel as K
-
-# plant state vector
-ST_THETA, ST_OMEGA, ST_P1, ST_P2, ST_PV1, ST_PV2, ST_YIELD = range(7)
-STATE_SIZE = 7
+from pamarm.sim import tick as T
+from pamarm.sim.model import NO_WORK, initial_state, muscle_sample
+from pamarm.sim.schemes import advance as advance_plant
 
 
 @jit
-def advance(pp, table, state, valve_in1, valve_in2, yield_cmd, n_sub, decay_valve, dp, ds):
-    """Step the plant ``n_sub`` kernel steps with held inputs (absolute valve pressures, yield
-    torque command), exactly as :func:`pamarm.sim.kernel.simulate_kernel` does within a period.
-    ``dp``, ``ds``: the brake driver's parameters and mutable state (:mod:`pamarm.models.driver`)."""
-    theta, omega, p1, p2 = state[ST_THETA], state[ST_OMEGA], state[ST_P1], state[ST_P2]
-    pv1, pv2, yield_torque = state[ST_PV1], state[ST_PV2], state[ST_YIELD]
-    for _ in range(n_sub):
-        (theta, omega, p1, p2, pv1, pv2, yield_torque, _f1, _f2, _tm, _tb, _td, _tg,
-         _ts) = K.plant_step(pp, table, theta, omega, p1, p2, pv1, pv2, yield_torque, valve_in1, valve_in2,
-                             yield_cmd, decay_valve, dp, ds)
-    state[ST_THETA], state[ST_OMEGA], state[ST_P1], state[ST_P2] = theta, omega, p1, p2
-    state[ST_PV1], state[ST_PV2], state[ST_YIELD] = pv1, pv2, yield_torque
+def sense(plant, table, state, noise, noise_row):
+    """The sensor frame of ``state``, as the kernel's tick measures it; the velocity is the true
+    sampled rate (the rig's own estimate: the host differentiates the encoder itself when its rig
+    file asks for ``sensors.velocity = "difference"``)."""
+    sample = muscle_sample(plant, table, state.theta, state.p_flexor, state.p_extensor)
+    return T.sense(plant, state, sample, noise, noise_row, math.nan, 0)
 
 
 @jit
-def sense(pp, table, state, frame, noise, row):
-    """The sensor frame of the current state (true sampled rate as velocity), as the kernel measures it."""
-    patm = pp[K.PP_PATM]
-    theta, omega, p1, p2 = state[ST_THETA], state[ST_OMEGA], state[ST_P1], state[ST_P2]
-    f1, f2, _, _, _, _ = K.muscle_pair(pp, table, theta, p1, p2)
-    measure(frame, theta, omega, f1, f2, p1 - patm, p2 - patm, pp[K.PP_RES], 0, math.nan, pp[K.PP_PERIOD], noise,
-            row, pp[K.PP_ANGLE_NOISE], pp[K.PP_FORCE_NOISE], pp[K.PP_PRESSURE_NOISE])
+def advance(scheme, plant, driver, drive_substeps, table, state, ring, slot, delay_periods, p_flexor_cmd,
+            p_extensor_cmd, brake_voltage, map_voltage, map_yield, n_steps):
+    """Apply one sample's commands as the kernel's tick does (dead-time ring, valve clip, drive map)
+    and step the plant to the next sample by the rig's scheme, exactly as
+    :func:`pamarm.sim.kernel.simulate_kernel` does within a period. Returns (state, next slot)."""
+    held, slot = T.apply_commands(plant, ring, slot, delay_periods, p_flexor_cmd, p_extensor_cmd, brake_voltage,
+                                  map_voltage, map_yield)
+    sample = muscle_sample(plant, table, state.theta, state.p_flexor, state.p_extensor)
+    state, _, _ = advance_plant(scheme, plant, driver, drive_substeps, table, state, held, n_steps, sample, NO_WORK)
+    return state, slot
+
+
+def prepare(rig: Rig):
+    """The :class:`~pamarm.sim.setup.Setup` of the simulated rig, with its compiled stepping
+    compiled (or loaded from the cache) now, not at the first sample: call it before forking a rig
+    process, and the process starts at once."""
+    from pamarm.sim.setup import Setup
+
+    setup = Setup(rig)
+    warm = initial_state(setup.plant, *setup.p_initial)
+    call(sense, setup.plant, setup.packed_table, warm, setup.noise(), 0)
+    call(advance, setup.scheme, setup.plant, setup.driver, setup.drive_substeps, setup.packed_table, warm,
+         setup.ring(), 0, setup.delay_periods, *setup.p_initial, 0.0, setup.map_voltage, setup.map_yield, 1)
+    return setup
 
 
 FAULT_KINDS = ("dropout", "nan", "frozen", "stale", "crc", "delay", "range", "exit")
@@ -195,35 +200,22 @@ class RealtimePlant:
 
     def __init__(self, rig: Rig, link: Link, *, fault: Fault | None = None, float64: bool = False,
                  guard: float = 5e-5, lockstep: bool = False):
-        from pamarm.sim.engine import Setup
-
         self.rig = rig
         self.link = link
         self.fault = fault
         self.float64 = float64
         self.guard = guard
         self.lockstep = lockstep
-        setup = Setup(rig)
-        self.setup = setup
-        self.pp = setup.plant
-        self.driver = setup.driver
-        self.table = setup.packed_table
+        self.setup = prepare(rig)
         self.period = rig.controller.sample_period
-        self.n_sub = setup.steps_per_period
-        self.delay = setup.delay_periods
-        self.patm = rig.pneumatics.atmospheric_pressure
-        self.pmax = rig.pneumatics.max_pressure
-        self.decay_valve = math.exp(-rig.sim.dt / rig.pneumatics.valve_time_constant)
-        self.map_voltage, self.map_yield = setup.map_voltage, setup.map_yield
         self.late_commands = 0
         self.safe_entered = None
-        # compile (or load from the cache) the plant functions now, not at the first sample
-        warm = np.zeros(STATE_SIZE)
-        warm[ST_P1] = warm[ST_P2] = warm[ST_PV1] = warm[ST_PV2] = self.patm
-        sense(self.pp, self.table, warm, np.zeros(FRAME_SIZE), np.zeros((0, 5)), 0)
-        advance(self.pp, self.table, warm, self.patm, self.patm, 0.0, 1, self.decay_valve, self.driver,
-                np.zeros(DS_SIZE))
-        interp_map(0.0, self.map_voltage, self.map_yield)
+
+    def _advance(self, state, ring, slot, p_flexor, p_extensor, brake, n_steps):
+        s = self.setup
+        return call(advance, s.scheme, s.plant, s.driver, s.drive_substeps, s.packed_table, state, ring, slot,
+                    s.delay_periods, float(p_flexor), float(p_extensor), float(brake), s.map_voltage, s.map_yield,
+                    n_steps)
 
     # -- one connection ------------------------------------------------------------------------------
     def serve(self, *, hello_timeout: float = 30.0, pre_step: float = 0.0) -> str:
@@ -258,18 +250,11 @@ class RealtimePlant:
     def _run(self, command_timeout: float, pre_step: float) -> str:
         setup, rig = self.setup, self.rig
         n_pre = int(round(pre_step / self.period))
-        state = np.zeros(STATE_SIZE)
-        driver_state = np.zeros(DS_SIZE)
         p_init = setup.p_initial
-        state[ST_THETA] = rig.task.initial_angle
-        state[ST_P1] = state[ST_PV1] = self.patm + p_init[0]
-        state[ST_P2] = state[ST_PV2] = self.patm + p_init[1]
-        ring = np.empty((self.delay + 1, 2))
-        ring[:, 0], ring[:, 1] = p_init[0], p_init[1]
-        noise = setup.noise()
-        if noise.shape[0]:
-            noise = np.random.default_rng(rig.sensors.seed).standard_normal((setup.n_periods + n_pre + 2, noise.shape[1]))
-        frame = np.zeros(FRAME_SIZE)
+        state = initial_state(setup.plant, *p_init)
+        ring = setup.ring()
+        slot = 0
+        noise = setup.noise(setup.n_periods + n_pre + 2)
         held = (float(p_init[0]), float(p_init[1]), 0.0)
         last_command_time = time.monotonic()
         fault = self.fault
@@ -285,8 +270,8 @@ class RealtimePlant:
             faulty = fault is not None and t_step >= fault.at - 1e-12
             if faulty and fault.kind == "exit":
                 os._exit(3)
-            sense(self.pp, self.table, state, frame, noise, min(k, noise.shape[0] - 1) if noise.shape[0] else 0)
-            values = [float(v) for v in frame]
+            values = list(call(sense, setup.plant, setup.packed_table, state, noise,
+                               min(k, noise.shape[0] - 1) if noise.shape[0] else 0))
             if faulty and fault.kind == "nan":
                 values[0] = math.nan
             elif faulty and fault.kind == "range":
@@ -337,15 +322,8 @@ class RealtimePlant:
                         f"command timeout: no command for {command_timeout * 1e3:g} ms; the rig is in its safe state"
                     ).encode()))
                     return "command timeout: the host stopped sending commands"
-            # apply: dead-time ring of pressure commands (clipped by the valve), coil drive map
-            slot = k % (self.delay + 1)
-            ring[slot, 0], ring[slot, 1] = held[0], held[1]
-            late = (k - self.delay) % (self.delay + 1)
-            valve_in1 = self.patm + min(max(ring[late, 0], 0.0), self.pmax)
-            valve_in2 = self.patm + min(max(ring[late, 1], 0.0), self.pmax)
-            yield_cmd = interp_map(held[2], self.map_voltage, self.map_yield)
-            advance(self.pp, self.table, state, valve_in1, valve_in2, yield_cmd, self.n_sub, self.decay_valve,
-                    self.driver, driver_state)
+            # apply: dead-time ring of pressure commands (clipped by the valve), coil drive map; step
+            state, slot = self._advance(state, ring, slot, held[0], held[1], held[2], setup.steps_per_period)
             k += 1
 
     def _enter_safe(self, reason: str, held) -> None:

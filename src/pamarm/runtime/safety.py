@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import math
 
-from pamarm.params import DEG, ParameterError, Rig
+from pamarm.params import ParameterError, Rig
+from pamarm.units import RAD_PER_DEG
 from pamarm.runtime.interface import Command, SensorFrame
 
 CHANNELS = ("angle", "force_flexor", "force_extensor", "pressure_flexor", "pressure_extensor")
@@ -44,8 +45,8 @@ class Watchdog:
         if self.use_rig_velocity and not math.isfinite(frame.velocity):
             return f"non-finite sensor value: velocity = {frame.velocity} (sequence {frame.seq})"
         if not self.angle_lo <= frame.angle <= self.angle_hi:
-            return (f"sensor out of range: angle = {frame.angle / DEG:.3f} deg outside "
-                    f"[{self.angle_lo / DEG:.3f}, {self.angle_hi / DEG:.3f}] deg (sequence {frame.seq})")
+            return (f"sensor out of range: angle = {frame.angle / RAD_PER_DEG:.3f} deg outside "
+                    f"[{self.angle_lo / RAD_PER_DEG:.3f}, {self.angle_hi / RAD_PER_DEG:.3f}] deg (sequence {frame.seq})")
         for name, v in (("force_flexor", frame.force_flexor), ("force_extensor", frame.force_extensor)):
             if abs(v) > self.force_max:
                 return f"sensor out of range: {name} = {v:.1f} N outside +-{self.force_max:g} N (sequence {frame.seq})"

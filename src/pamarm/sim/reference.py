@@ -2,8 +2,9 @@
 
 It is a second, independent integration path for checking the fixed-step engine
 (:mod:`pamarm.sim.kernel`). Everything that is *model* is shared: the muscle table and
-``muscle_state``, the kinematics, gravity, the ISO 6358 valve flow, the chamber pressure law, the
-sensor model and the brake law are the very functions the kernel runs (their plain-Python
+``muscle_state``, the kinematics, gravity, the ISO 6358 valve flow, the chamber pressure law, and
+the whole control tick (:mod:`pamarm.sim.tick`: status checks, sensors, brake law, dead-time ring,
+clip, drive map and row recorder) are the very functions the kernel runs (their plain-Python
 versions, so the right-hand side here is ordinary Python). What differs is the *integration*:
 
 * the plant is a continuous ODE in (θ, ω, P1, P2, Pv1, Pv2, T_y) plus the work integrals of the
@@ -19,35 +20,37 @@ versions, so the right-hand side here is ordinary Python). What differs is the *
   rests there while the net torque presses it into the stop.
 
 The result has the same signals (:mod:`pamarm.sim.signals`), sampled at the control ticks, and the
-same metrics (:func:`pamarm.sim.engine.result_metrics`) as :func:`pamarm.sim.engine.simulate`.
+same metrics (:func:`pamarm.sim.kernel.rows_metrics`) as :func:`pamarm.sim.engine.simulate`.
 """
 
 from __future__ import annotations
 
 import math
 import time as _time
+from typing import NamedTuple
 
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.sparse import csc_matrix
 
 from pamarm import metrics as M
-from pamarm.control.laws import CS_SIZE, LAW_IDS, OUT_ACTIVE, OUT_ELASTIC, OUT_KINETIC, OUT_SIZE, OUT_TORQUE
-from pamarm.control.laws import OUT_VOLTAGE
+from pamarm.control.laws import INITIAL_STATE
 from pamarm.control.laws import brake_law_step as _brake_law_step
-from pamarm.models.arm import contractions as _contractions
-from pamarm.models.arm import gravity_torque as _gravity_torque
+from pamarm.errors import ParameterError, PamarmError
 from pamarm.models.arm import potential_energy as _potential_energy
-from pamarm.models.brake import interp_map as _interp_map
-from pamarm.models.muscle import muscle_state as _muscle_state
 from pamarm.models.pneumatics import chamber_pressure_rate as _chamber_pressure_rate
 from pamarm.models.pneumatics import iso6358_mass_flow as _iso6358_mass_flow
-from pamarm.models.sensors import FRAME_SIZE
-from pamarm.models.sensors import measure as _measure
-from pamarm.params import ParameterError, PamarmError, Rig
-from pamarm.sim import kernel as K
-from pamarm.sim import signals as S
-from pamarm.sim.result import SimulationResult
+from pamarm.params import Rig
+from pamarm.sim import tick as T
+from pamarm.sim.kernel import rows_metrics
+from pamarm.models.driver import DRIVER_AT_REST
+from pamarm.sim.model import Held, PlantState, Torques, Work
+from pamarm.sim.model import arm_gravity as _arm_gravity
+from pamarm.sim.model import initial_state as _initial_state
+from pamarm.sim.model import muscle_sample as _muscle_sample
+from pamarm.sim.result import SimulationResult, finish_run
+from pamarm.sim.setup import Setup
+from pamarm.sim.status import STATUS_NONFINITE, STATUS_OK
 
 METHODS = ("Radau", "LSODA", "BDF")
 
@@ -57,21 +60,40 @@ def _py(fn):
     return getattr(fn, "py_func", fn)
 
 
-contractions = _py(_contractions)
-gravity_torque = _py(_gravity_torque)
 potential_energy = _py(_potential_energy)
-interp_map = _py(_interp_map)
-muscle_state = _py(_muscle_state)
 chamber_pressure_rate = _py(_chamber_pressure_rate)
 iso6358_mass_flow = _py(_iso6358_mass_flow)
-measure = _py(_measure)
+muscle_sample = _py(_muscle_sample)
+arm_gravity = _py(_arm_gravity)
+initial_state = _py(_initial_state)
+# the control tick, as the kernel runs it
+check_status = _py(T.check_status)
+sense = _py(T.sense)
+apply_commands = _py(T.apply_commands)
+record_row = _py(T.record_row)
+row_energy = _py(T.row_energy)
 brake_law_step = _py(_brake_law_step)
 
-# state vector of the ODE
-Y_THETA, Y_OMEGA, Y_P1, Y_P2, Y_PV1, Y_PV2, Y_YIELD, Y_WM, Y_WB, Y_WD = range(10)
-Y_SIZE = 10
+
+class OdeState(NamedTuple):
+    """The ODE's state: the plant's and the work integrals of the muscle, brake and damping torques."""
+
+    theta: float
+    omega: float
+    p_flexor: float
+    p_extensor: float
+    p_valve_flexor: float
+    p_valve_extensor: float
+    yield_torque: float
+    work_muscle: float
+    work_brake: float
+    work_damping: float
+
+
+Y = {name: i for i, name in enumerate(OdeState._fields)}
+Y_SIZE = len(OdeState._fields)
 #: typical magnitude of each state, for the default absolute tolerance (atol = rtol * scale)
-Y_SCALE = np.array([1.0, 1.0, 1e5, 1e5, 1e5, 1e5, 1.0, 1.0, 1.0, 1.0])
+Y_SCALE = np.array(OdeState(1.0, 1.0, 1e5, 1e5, 1e5, 1e5, 1.0, 1.0, 1.0, 1.0))
 
 # modes of the hybrid brake / end-stop element
 SLIP_UP, SLIP_DOWN, HELD = 1, -1, 0
@@ -83,78 +105,70 @@ MAX_SWITCHES_PER_PERIOD = 200
 def _sparsity() -> csc_matrix:
     """Which state each derivative depends on (lets Radau/BDF estimate the Jacobian cheaply)."""
     s = np.zeros((Y_SIZE, Y_SIZE), dtype=bool)
-    mech = [Y_THETA, Y_OMEGA, Y_P1, Y_P2]
-    s[Y_THETA, Y_OMEGA] = True
-    s[Y_OMEGA, mech + [Y_YIELD]] = True
-    s[Y_P1, [Y_THETA, Y_OMEGA, Y_P1, Y_PV1]] = True
-    s[Y_P2, [Y_THETA, Y_OMEGA, Y_P2, Y_PV2]] = True
-    s[Y_PV1, Y_PV1] = s[Y_PV2, Y_PV2] = s[Y_YIELD, Y_YIELD] = True
-    for w in (Y_WM, Y_WB, Y_WD):
-        s[w, mech + [Y_YIELD]] = True
+
+    def depends(of: str, *on: str) -> None:
+        s[Y[of], [Y[n] for n in on]] = True
+
+    mech = ("theta", "omega", "p_flexor", "p_extensor")
+    depends("theta", "omega")
+    depends("omega", *mech, "yield_torque")
+    depends("p_flexor", "theta", "omega", "p_flexor", "p_valve_flexor")
+    depends("p_extensor", "theta", "omega", "p_extensor", "p_valve_extensor")
+    for lag in ("p_valve_flexor", "p_valve_extensor", "yield_torque"):
+        depends(lag, lag)
+    for w in ("work_muscle", "work_brake", "work_damping"):
+        depends(w, *mech, "yield_torque")
     return csc_matrix(s)
+
+
+def plant_state(y) -> PlantState:
+    """The plant's part of the ODE state, as the control tick reads it."""
+    return PlantState(float(y[0]), float(y[1]), float(y[2]), float(y[3]), float(y[4]), float(y[5]), float(y[6]),
+                      DRIVER_AT_REST)
 
 
 class _Plant:
     """The rig's continuous plant with held inputs, in plain Python over the shared model functions."""
 
-    def __init__(self, pp: np.ndarray, table: np.ndarray):
+    def __init__(self, plant, table: np.ndarray, coil_time_constant: float):
+        self.p = plant
         self.table = table
-        self.pp = pp
-        (self.inertia, self.gm, self.damping, self.radius, self.xn, self.theta_n, self.ltot, self.n_p, self.kf,
-         self.eps_min, self.eps_max, self.inv_step, self.angle_min, self.angle_max, self.c, self.b, self.beta,
-         self.rho0, self.t0, self.temp, self.r_gas, self.n_poly, self.patm, self.tau_v, self.vdead, self.toff,
-         self.tau_c, self.cv) = (
-            float(pp[i]) for i in (
-                K.PP_INERTIA, K.PP_GRAVITY_MOMENT, K.PP_DAMPING, K.PP_RADIUS, K.PP_XN, K.PP_THETA_N, K.PP_LTOT,
-                K.PP_NP, K.PP_KF, K.PP_EPS_MIN, K.PP_EPS_MAX, K.PP_INV_STEP, K.PP_ANGLE_MIN, K.PP_ANGLE_MAX,
-                K.PP_C, K.PP_B, K.PP_BETA, K.PP_RHO0, K.PP_T0, K.PP_T, K.PP_R, K.PP_N, K.PP_PATM, K.PP_TAU_V,
-                K.PP_VDEAD, K.PP_TOFF, K.PP_TAU_C, K.PP_CV))
+        self.coil_time_constant = coil_time_constant
         # held inputs (set at every controller tick)
-        self.valve_in1 = self.valve_in2 = self.patm
-        self.yield_cmd = 0.0
+        self.held = Held(plant.atmospheric_pressure, plant.atmospheric_pressure, 0.0)
         self.mode = HELD
         self.evaluations = 0
 
     # --- the model, shared with the kernel ---------------------------------------------------
-    def muscles(self, theta, p1, p2):
-        """(F1, F2, V1, V2, dV1/dx, dV2/dx) at angle θ and absolute pressures (as ``kernel.muscle_pair``)."""
-        e1, e2 = contractions(theta, self.xn, self.radius, self.theta_n, self.ltot)
-        f1, v1, a1, _ = muscle_state(self.table, self.eps_min, self.eps_max, self.inv_step, self.kf, self.ltot,
-                                     self.n_p, p1 - self.patm, e1)
-        f2, v2, a2, _ = muscle_state(self.table, self.eps_min, self.eps_max, self.inv_step, self.kf, self.ltot,
-                                     self.n_p, p2 - self.patm, e2)
-        return f1, f2, v1 + self.vdead, v2 + self.vdead, a1, a2
-
     def external(self, theta, omega, p1, p2):
-        """Muscle, gravity and damping torques and the muscle state."""
-        f1, f2, v1, v2, a1, a2 = self.muscles(theta, p1, p2)
-        tau_m = self.radius * (f1 - f2)
-        tau_g = gravity_torque(theta, self.gm)
-        tau_d = -self.damping * omega
-        return tau_m, tau_g, tau_d, f1, f2, v1, v2, a1, a2
+        """Muscle, gravity and damping torques and the muscle sample."""
+        m = muscle_sample(self.p, self.table, theta, p1, p2)
+        tau_m = self.p.pulley_radius * (m.force_flexor - m.force_extensor)
+        return tau_m, arm_gravity(self.p, theta), -self.p.joint_damping * omega, m
 
     def at_upper(self, theta) -> bool:
-        return theta >= self.angle_max - 1e-12
+        return theta >= self.p.angle_max - 1e-12
 
     def at_lower(self, theta) -> bool:
-        return theta <= self.angle_min + 1e-12
+        return theta <= self.p.angle_min + 1e-12
 
     def contact_torques(self, mode, theta, omega, net, capacity):
         """(brake torque, end-stop torque) on the arm in ``mode``; ``net`` is τ_m + τ_g + τ_d."""
         if mode == SLIP_UP:
-            return -capacity - self.cv * omega, 0.0
+            return -capacity - self.p.viscous_coefficient * omega, 0.0
         if mode == SLIP_DOWN:
-            return capacity - self.cv * omega, 0.0
+            return capacity - self.p.viscous_coefficient * omega, 0.0
         brake = -min(max(net, -capacity), capacity)
         rest = net + brake
         stop = -rest if (rest > 0.0 and self.at_upper(theta)) or (rest < 0.0 and self.at_lower(theta)) else 0.0
         return brake, stop
 
-    def classify(self, theta, y) -> int:
+    def classify(self, y) -> int:
         """The mode the element enters at rest (ω = 0) in state ``y``."""
-        tau_m, tau_g, tau_d, *_ = self.external(theta, 0.0, y[Y_P1], y[Y_P2])
+        theta = y[Y["theta"]]
+        tau_m, tau_g, tau_d, _ = self.external(theta, 0.0, y[Y["p_flexor"]], y[Y["p_extensor"]])
         net = tau_m + tau_g + tau_d
-        capacity = self.toff + y[Y_YIELD]
+        capacity = self.p.off_torque + y[Y["yield_torque"]]
         if -capacity <= net <= capacity:
             return HELD
         if net > 0.0:
@@ -164,63 +178,67 @@ class _Plant:
     # --- ODE right-hand side -----------------------------------------------------------------
     def rhs(self, t, y):
         self.evaluations += 1
-        theta, omega, p1, p2, pv1, pv2, yield_torque = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
+        s = OdeState(*y)
+        p = self.p
         mode = self.mode
-        if mode == HELD:
-            omega = 0.0
-        tau_m, tau_g, tau_d, f1, f2, v1, v2, a1, a2 = self.external(theta, omega, p1, p2)
-        capacity = self.toff + yield_torque
+        omega = 0.0 if mode == HELD else s.omega
+        tau_m, tau_g, tau_d, m = self.external(s.theta, omega, s.p_flexor, s.p_extensor)
+        capacity = p.off_torque + s.yield_torque
         if mode == SLIP_UP:
-            tau_b = -capacity - self.cv * omega
-            domega = (tau_m + tau_g + tau_d + tau_b) / self.inertia
+            tau_b = -capacity - p.viscous_coefficient * omega
+            domega = (tau_m + tau_g + tau_d + tau_b) / p.inertia
         elif mode == SLIP_DOWN:
-            tau_b = capacity - self.cv * omega
-            domega = (tau_m + tau_g + tau_d + tau_b) / self.inertia
+            tau_b = capacity - p.viscous_coefficient * omega
+            domega = (tau_m + tau_g + tau_d + tau_b) / p.inertia
         else:
             tau_b = 0.0  # no power while held
             domega = 0.0
-        mdot1 = iso6358_mass_flow(pv1, p1, self.c, self.b, self.beta, self.rho0, self.t0, self.temp)
-        mdot2 = iso6358_mass_flow(pv2, p2, self.c, self.b, self.beta, self.rho0, self.t0, self.temp)
-        xdot = self.radius * omega
-        dy = np.empty(Y_SIZE)
-        dy[Y_THETA] = omega
-        dy[Y_OMEGA] = domega
-        dy[Y_P1] = chamber_pressure_rate(p1, v1, a1, xdot, mdot1, self.n_poly, self.r_gas, self.temp)
-        dy[Y_P2] = chamber_pressure_rate(p2, v2, a2, -xdot, mdot2, self.n_poly, self.r_gas, self.temp)
-        dy[Y_PV1] = (self.valve_in1 - pv1) / self.tau_v
-        dy[Y_PV2] = (self.valve_in2 - pv2) / self.tau_v
-        dy[Y_YIELD] = (self.yield_cmd - yield_torque) / self.tau_c
-        dy[Y_WM] = tau_m * omega
-        dy[Y_WB] = tau_b * omega
-        dy[Y_WD] = tau_d * omega
-        return dy
+        flow = (p.conductance, p.critical_ratio, p.laminar_ratio, p.ref_density, p.ref_temperature, p.temperature)
+        gas = (p.polytropic_index, p.gas_constant, p.temperature)
+        mdot1 = iso6358_mass_flow(s.p_valve_flexor, s.p_flexor, *flow)
+        mdot2 = iso6358_mass_flow(s.p_valve_extensor, s.p_extensor, *flow)
+        xdot = p.pulley_radius * omega
+        held = self.held
+        return np.array(OdeState(
+            theta=omega,
+            omega=domega,
+            p_flexor=chamber_pressure_rate(s.p_flexor, m.volume_flexor, m.slope_flexor, xdot, mdot1, *gas),
+            p_extensor=chamber_pressure_rate(s.p_extensor, m.volume_extensor, m.slope_extensor, -xdot, mdot2, *gas),
+            p_valve_flexor=(held.valve_flexor - s.p_valve_flexor) / p.valve_time_constant,
+            p_valve_extensor=(held.valve_extensor - s.p_valve_extensor) / p.valve_time_constant,
+            yield_torque=(held.yield_command - s.yield_torque) / self.coil_time_constant,
+            work_muscle=tau_m * omega,
+            work_brake=tau_b * omega,
+            work_damping=tau_d * omega,
+        ))
 
     # --- events (rebuilt for every mode) -------------------------------------------------------
     def events(self):
         """Terminal events of the current mode."""
+        theta, omega = Y["theta"], Y["omega"]
         evs = []
         if self.mode == SLIP_UP:
             def stop_sliding(t, y):
-                return y[Y_OMEGA]
+                return y[omega]
             stop_sliding.direction = -1.0
 
             def hit_upper(t, y):
-                return y[Y_THETA] - self.angle_max
+                return y[theta] - self.p.angle_max
             hit_upper.direction = 1.0
             evs = [stop_sliding, hit_upper]
         elif self.mode == SLIP_DOWN:
             def stop_sliding(t, y):
-                return y[Y_OMEGA]
+                return y[omega]
             stop_sliding.direction = 1.0
 
             def hit_lower(t, y):
-                return y[Y_THETA] - self.angle_min
+                return y[theta] - self.p.angle_min
             hit_lower.direction = -1.0
             evs = [stop_sliding, hit_lower]
         else:
             def excess(t, y):
-                tau_m, tau_g, tau_d, *_ = self.external(y[Y_THETA], 0.0, y[Y_P1], y[Y_P2])
-                return tau_m + tau_g + tau_d, self.toff + y[Y_YIELD]
+                tau_m, tau_g, tau_d, _ = self.external(y[theta], 0.0, y[Y["p_flexor"]], y[Y["p_extensor"]])
+                return tau_m + tau_g + tau_d, self.p.off_torque + y[Y["yield_torque"]]
 
             def breaks_up(t, y):
                 net, cap = excess(t, y)
@@ -253,7 +271,7 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
     ``method``: ``"Radau"`` (default), ``"LSODA"`` or ``"BDF"``; ``rtol``: relative tolerance;
     ``atol``: absolute tolerance (a number or one per state, SI; default ``rtol`` times a typical
     magnitude of each state: 1 rad, 1 rad/s, 1e5 Pa, 1 N m, 1 J). Returns the same signals and
-    metrics as :func:`pamarm.sim.engine.simulate`; raises :class:`~pamarm.sim.engine.SimulationError`
+    metrics as :func:`pamarm.sim.engine.simulate`; raises :class:`~pamarm.sim.result.SimulationError`
     on a failed run unless ``throw=False``.
     """
     if rig.brake.driver != "voltage":
@@ -261,15 +279,13 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
             f"brake.driver = {rig.brake.driver!r} is not modelled by the reference solver; allowed with "
             f"sim.integrator = reference: voltage"
         )
-    from pamarm.sim.engine import Setup, finish_run
-
     if method not in METHODS:
         raise PamarmError(f"reference method = {method!r} is not one of {', '.join(METHODS)}")
     if not (isinstance(rtol, (int, float)) and math.isfinite(rtol) and 1e-13 <= rtol <= 1e-2):
         raise PamarmError(f"reference rtol = {rtol!r} is outside the allowed range [1e-13, 0.01]")
     setup = Setup(rig, law)
     pp = setup.plant
-    plant = _Plant(pp, setup.packed_table)
+    plant = _Plant(pp, setup.packed_table, setup.driver.coil_time_constant)
     atol_v = rtol * Y_SCALE if atol is None else np.broadcast_to(np.asarray(atol, dtype=float), (Y_SIZE,)).copy()
     if not (np.all(np.isfinite(atol_v)) and np.all(atol_v > 0.0)):
         raise PamarmError(f"reference atol = {atol!r}: expected positive finite tolerance(s)")
@@ -279,90 +295,43 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
 
     period = rig.controller.sample_period
     n_periods, delay = setup.n_periods, setup.delay_periods
-    patm, pmax = plant.patm, float(pp[K.PP_PMAX])
     noise = setup.noise()
-    cp = setup.law_params
-    cs = np.zeros(CS_SIZE)
-    law_id = LAW_IDS[setup.law]
-    frame = np.zeros(FRAME_SIZE)
-    law_out = np.zeros(OUT_SIZE)
-    ring = np.empty((delay + 1, 2))
-    ring[:, 0], ring[:, 1] = setup.p_initial[0], setup.p_initial[1]
+    law_state = INITIAL_STATE
+    ring = setup.ring()
     p_target = setup.p_target
+    velocity_mode = int(pp.velocity_mode)
 
     y = np.zeros(Y_SIZE)
-    y[Y_THETA] = pp[K.PP_THETA0]
-    y[Y_P1] = y[Y_PV1] = patm + setup.p_initial[0]
-    y[Y_P2] = y[Y_PV2] = patm + setup.p_initial[1]
+    y[:7] = initial_state(pp, *setup.p_initial)[:7]
     work_stop = 0.0
-    energy0 = potential_energy(y[Y_THETA], plant.gm)
-    plant.enter(plant.classify(y[Y_THETA], y), y[Y_THETA])
+    energy0 = potential_energy(y[Y["theta"]], pp.gravity_moment)
+    plant.enter(plant.classify(y), y[Y["theta"]])
 
-    out = np.zeros((n_periods + 1, S.N_SIGNALS))
-    status, message = K.STATUS_OK, None
+    out = setup.output()
+    status, message = STATUS_OK, None
     rows = solver_steps = restarts = switches = impacts = 0
+    slot = 0
     previous_angle = math.nan
     first_step = None
     start = _time.perf_counter()
     for k in range(n_periods + 1):
-        theta, omega, p1, p2 = y[Y_THETA], y[Y_OMEGA], y[Y_P1], y[Y_P2]
-        if not np.all(np.isfinite(y)):
-            status = K.STATUS_NONFINITE
+        state = plant_state(y)
+        status = check_status(pp, state) if np.all(np.isfinite(y)) else STATUS_NONFINITE
+        if status != STATUS_OK:
             break
-        if p1 <= 0.0 or p2 <= 0.0:
-            status = K.STATUS_PRESSURE
-            break
-        if theta < plant.angle_min - 1e-9 or theta > plant.angle_max + 1e-9:
-            status = K.STATUS_ANGLE
-            break
-        # --- control sample: sensors, controller, held outputs (as in the kernel) ---
-        tau_m, tau_g, tau_d, f1, f2, *_ = plant.external(theta, omega, p1, p2)
-        previous_angle = measure(frame, theta, omega, f1, f2, p1 - patm, p2 - patm, pp[K.PP_RES],
-                                 int(pp[K.PP_VEL_MODE]), previous_angle, period, noise, k, pp[K.PP_ANGLE_NOISE],
-                                 pp[K.PP_FORCE_NOISE], pp[K.PP_PRESSURE_NOISE])
-        brake_law_step(law_id, cp, cs, frame, setup.map_voltage, setup.map_yield, law_out)
-        slot = k % (delay + 1)
-        ring[slot, 0], ring[slot, 1] = p_target[0], p_target[1]
-        late = (k - delay) % (delay + 1)
-        plant.valve_in1 = patm + min(max(ring[late, 0], 0.0), pmax)
-        plant.valve_in2 = patm + min(max(ring[late, 1], 0.0), pmax)
-        plant.yield_cmd = interp_map(law_out[OUT_VOLTAGE], setup.map_voltage, setup.map_yield)
-
-        capacity = plant.toff + y[Y_YIELD]
-        tau_b, tau_s = plant.contact_torques(plant.mode, theta, omega, tau_m + tau_g + tau_d, capacity)
-        kinetic = 0.5 * plant.inertia * omega * omega
-        potential = potential_energy(theta, plant.gm)
-        row = out[k]
-        row[S.SIG_TIME] = k * period
-        row[S.SIG_THETA] = theta
-        row[S.SIG_OMEGA] = omega
-        row[S.SIG_P_FLEXOR] = p1 - patm
-        row[S.SIG_P_EXTENSOR] = p2 - patm
-        row[S.SIG_PV_FLEXOR] = y[Y_PV1] - patm
-        row[S.SIG_PV_EXTENSOR] = y[Y_PV2] - patm
-        row[S.SIG_PCMD_FLEXOR] = p_target[0]
-        row[S.SIG_PCMD_EXTENSOR] = p_target[1]
-        row[S.SIG_F_FLEXOR] = f1
-        row[S.SIG_F_EXTENSOR] = f2
-        row[S.SIG_BRAKE_CMD] = law_out[OUT_VOLTAGE]
-        row[S.SIG_BRAKE_TORQUE_CMD] = law_out[OUT_TORQUE]
-        row[S.SIG_BRAKE_CAPACITY] = capacity
-        row[S.SIG_TAU_MUSCLE] = tau_m
-        row[S.SIG_TAU_BRAKE] = tau_b
-        row[S.SIG_TAU_DAMPING] = tau_d
-        row[S.SIG_TAU_GRAVITY] = tau_g
-        row[S.SIG_TAU_STOP] = tau_s
-        row[S.SIG_KINETIC] = kinetic
-        row[S.SIG_POTENTIAL] = potential
-        row[S.SIG_ELASTIC] = law_out[OUT_ELASTIC]
-        row[S.SIG_VIBRATION] = law_out[OUT_KINETIC] + law_out[OUT_ELASTIC]
-        row[S.SIG_WORK_MUSCLE] = y[Y_WM]
-        row[S.SIG_WORK_BRAKE] = y[Y_WB]
-        row[S.SIG_WORK_DAMPING] = y[Y_WD]
-        row[S.SIG_WORK_STOP] = work_stop
-        row[S.SIG_RESIDUAL] = kinetic + potential - energy0 - (y[Y_WM] + y[Y_WB] + y[Y_WD] + work_stop)
-        row[S.SIG_BRAKE_ACTIVE] = law_out[OUT_ACTIVE]
-        row[S.SIG_ANGLE_MEASURED] = previous_angle
+        # --- control sample: the kernel's tick ---
+        tau_m, tau_g, tau_d, sample = plant.external(state.theta, state.omega, state.p_flexor, state.p_extensor)
+        frame = sense(pp, state, sample, noise, k, previous_angle, velocity_mode)
+        previous_angle = frame.angle
+        law_out, law_state = brake_law_step(setup.law_id, setup.law_fn, setup.law_params, law_state, frame,
+                                            setup.map_voltage, setup.map_yield)
+        plant.held, slot = apply_commands(pp, ring, slot, delay, p_target[0], p_target[1], law_out.voltage,
+                                          setup.map_voltage, setup.map_yield)
+        tau_b, tau_s = plant.contact_torques(plant.mode, state.theta, state.omega, tau_m + tau_g + tau_d,
+                                             pp.off_torque + state.yield_torque)
+        work = Work(y[Y["work_muscle"]], y[Y["work_brake"]], y[Y["work_damping"]], work_stop)
+        record_row(out, k, pp, state, sample, law_out, p_target[0], p_target[1], Torques(tau_m, tau_b, tau_d, tau_g, tau_s),
+                   work, row_energy(pp, state, work, energy0), frame.angle)
         rows = k + 1
         if k == n_periods:
             break
@@ -377,18 +346,18 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
             restarts += 1
             solver_steps += max(len(sol.t) - 1, 0)
             if sol.status == -1:
-                status, message = K.STATUS_NONFINITE, f"the reference solver failed at t = {t:.6f} s: {sol.message}"
+                status, message = STATUS_NONFINITE, f"the reference solver failed at t = {t:.6f} s: {sol.message}"
                 break
             if len(sol.t) > 2:
                 first_step = min(float(sol.t[-1] - sol.t[-2]), period) or None
             y = sol.y[:, -1].copy()
             t = float(sol.t[-1])
             if plant.mode == HELD:
-                y[Y_OMEGA] = 0.0
+                y[Y["omega"]] = 0.0
             if sol.status == 1:  # an event ended the segment: switch mode
                 n_switch += 1
                 if n_switch > MAX_SWITCHES_PER_PERIOD:
-                    status = K.STATUS_NONFINITE
+                    status = STATUS_NONFINITE
                     message = (f"the brake switched between stick and slip more than {MAX_SWITCHES_PER_PERIOD} "
                                f"times within one control period at t = {t:.6f} s")
                     break
@@ -396,22 +365,22 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
                 fired = [i for i, te in enumerate(sol.t_events) if len(te)]
                 name = plant.events()[fired[0]].__name__ if fired else ""
                 if name in ("hit_upper", "hit_lower"):
-                    y[Y_THETA] = plant.angle_max if name == "hit_upper" else plant.angle_min
-                    work_stop -= 0.5 * plant.inertia * y[Y_OMEGA] ** 2
+                    y[Y["theta"]] = pp.angle_max if name == "hit_upper" else pp.angle_min
+                    work_stop -= 0.5 * pp.inertia * y[Y["omega"]] ** 2
                     impacts += 1
-                    y[Y_OMEGA] = 0.0
+                    y[Y["omega"]] = 0.0
                 elif name == "stop_sliding":
-                    y[Y_OMEGA] = 0.0
+                    y[Y["omega"]] = 0.0
                 if name in ("breaks_up", "breaks_down"):
-                    plant.enter(SLIP_UP if name == "breaks_up" else SLIP_DOWN, y[Y_THETA])
+                    plant.enter(SLIP_UP if name == "breaks_up" else SLIP_DOWN, y[Y["theta"]])
                 else:
-                    plant.enter(plant.classify(y[Y_THETA], y), y[Y_THETA])
-        if status != K.STATUS_OK:
+                    plant.enter(plant.classify(y), y[Y["theta"]])
+        if status != STATUS_OK:
             break
     elapsed = _time.perf_counter() - start
 
     return finish_run(
-        rig, setup, status, out[:rows], message=message, throw=throw,
+        rig, setup, status, out[:rows], rows_metrics(out, rows, *setup.task), message=message, throw=throw,
         stats={"steps": solver_steps, "control_samples": rows, "solver_steps": solver_steps, "restarts": restarts,
                "mode_switches": switches, "impacts": impacts, "rhs_evaluations": plant.evaluations,
                "kernel_seconds": elapsed},

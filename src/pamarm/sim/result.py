@@ -7,6 +7,12 @@ from typing import Any
 
 import numpy as np
 
+import pamarm
+from pamarm.errors import PamarmError
+from pamarm.metrics import METRIC_KEYS
+from pamarm.sim import signals as S
+from pamarm.sim.status import Status
+
 
 @dataclass(frozen=True, eq=False)
 class SimulationResult:
@@ -44,3 +50,41 @@ class SimulationResult:
 
     def __len__(self) -> int:
         return self.data.shape[0]
+
+
+class SimulationError(PamarmError, RuntimeError):
+    """A run stopped on a non-finite state or a violated bound (``.result`` holds what was computed)."""
+
+    def __init__(self, message: str, result: SimulationResult):
+        super().__init__(message)
+        self.result = result
+
+
+def finish_run(rig, setup, status: int, data: np.ndarray, metrics, *, stats: dict, provenance: dict | None = None,
+               message: str | None = None, throw: bool = True) -> SimulationResult:
+    """The :class:`SimulationResult` of a run of either integrator (``setup``: its
+    :class:`~pamarm.sim.setup.Setup`; ``metrics``: a :class:`~pamarm.metrics.Metrics`); raises
+    :class:`SimulationError` for a failed run when ``throw``."""
+    rows = data.shape[0]
+    st = Status(status)
+    result = SimulationResult(
+        data=data,
+        names=S.NAMES,
+        units=S.UNITS,
+        status=st.name.lower(),
+        message=message or st.message,
+        metrics={k: float(v) for k, v in zip(METRIC_KEYS, metrics)},
+        rig=rig,
+        law=setup.law,
+        stats=stats,
+        provenance={"package": "pamarm", "version": pamarm.__version__, "law": setup.law,
+                    "scheme": rig.sim.scheme if rig.sim.integrator == "fixed" else None,
+                    "pressures_initial_pa": list(setup.p_initial), "pressures_target_pa": list(setup.p_target),
+                    # the valve dead time acts in whole control samples: what the run used
+                    "valve_dead_time_effective_s": setup.delay_periods * rig.controller.sample_period,
+                    **(provenance or {})},
+    )
+    if st is not Status.OK and throw:
+        raise SimulationError(f"simulation stopped at t = {data[-1, S.INDEX['time']] if rows else 0.0:.4f} s: "
+                              f"{result.message}", result)
+    return result

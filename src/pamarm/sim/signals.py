@@ -6,12 +6,14 @@ once, here. Every torque is signed as applied to the arm, positive lifting.
 
 from __future__ import annotations
 
-import math
+from collections import namedtuple
+
+from pamarm.units import DEG_PER_RAD
 
 # (internal name, SI unit, CSV column, factor from SI to the CSV unit, description)
 SIGNALS: tuple[tuple[str, str, str, float, str], ...] = (
     ("time", "s", "time_s", 1.0, "time since the step command"),
-    ("theta", "rad", "theta_deg", 180.0 / math.pi, "joint angle from hanging"),
+    ("theta", "rad", "theta_deg", DEG_PER_RAD, "joint angle from hanging"),
     ("omega", "rad/s", "omega_rad_s", 1.0, "joint angular velocity"),
     ("p_flexor", "Pa", "p_flexor_kpa", 1e-3, "flexor (muscle 1) gauge pressure"),
     ("p_extensor", "Pa", "p_extensor_kpa", 1e-3, "extensor (muscle 2) gauge pressure"),
@@ -39,7 +41,7 @@ SIGNALS: tuple[tuple[str, str, str, float, str], ...] = (
     ("work_stop", "J", "work_stop_j", 1.0, "work done on the arm by the end stops"),
     ("energy_residual", "J", "energy_residual_j", 1.0, "kinetic + potential - initial - work of all torques"),
     ("brake_active", "", "brake_active", 1.0, "1 once the brake law is latched on"),
-    ("angle_measured", "rad", "angle_measured_deg", 180.0 / math.pi, "encoder reading seen by the controller"),
+    ("angle_measured", "rad", "angle_measured_deg", DEG_PER_RAD, "encoder reading seen by the controller"),
 )
 
 NAMES = tuple(s[0] for s in SIGNALS)
@@ -47,8 +49,13 @@ INDEX = {name: i for i, name in enumerate(NAMES)}
 UNITS = {s[0]: s[1] for s in SIGNALS}
 N_SIGNALS = len(SIGNALS)
 
-(SIG_TIME, SIG_THETA, SIG_OMEGA, SIG_P_FLEXOR, SIG_P_EXTENSOR, SIG_PV_FLEXOR, SIG_PV_EXTENSOR, SIG_PCMD_FLEXOR,
- SIG_PCMD_EXTENSOR, SIG_F_FLEXOR, SIG_F_EXTENSOR, SIG_BRAKE_CMD, SIG_BRAKE_TORQUE_CMD, SIG_BRAKE_CAPACITY,
- SIG_TAU_MUSCLE, SIG_TAU_BRAKE, SIG_TAU_DAMPING, SIG_TAU_GRAVITY, SIG_TAU_STOP, SIG_KINETIC, SIG_POTENTIAL,
- SIG_ELASTIC, SIG_VIBRATION, SIG_WORK_MUSCLE, SIG_WORK_BRAKE, SIG_WORK_DAMPING, SIG_WORK_STOP, SIG_RESIDUAL,
- SIG_BRAKE_ACTIVE, SIG_ANGLE_MEASURED) = range(N_SIGNALS)
+
+#: Signals by name, in column order (a named tuple type)
+Row = namedtuple("Row", NAMES)
+#: The column of each signal by name: ``COL.theta`` (a constant the compiled recorder indexes with)
+COL = Row(*range(N_SIGNALS))
+
+
+def column(data, name: str):
+    """The column of signal ``name`` in a (samples × signals) array."""
+    return data[:, INDEX[name]]

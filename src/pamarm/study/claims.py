@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pamarm.metrics import step_metrics
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 #: W_k + W_e counts as dissipated once it stays below this fraction of its peak.
 ENERGY_FRACTION = 0.02
 #: A J_v spread over theta_alpha = 10-40 deg below this fraction of the no-brake J_v counts as flat.
@@ -69,10 +69,10 @@ def claim_suppression(none_m, brake_m, none_run, brake_run, rig, choice_deg) -> 
     n0 = oscillation_extrema(none_run.time, none_run["theta"], target, band)
     n1 = oscillation_extrema(brake_run.time, brake_run["theta"], target, band)
     s0, s1 = none_m["settling_time_s"], brake_m["settling_time_s"]
-    ok = (brake_m["overshoot_deg"] < band / DEG and n1 < n0 and math.isfinite(s1)
+    ok = (brake_m["overshoot_deg"] < band / RAD_PER_DEG and n1 < n0 and math.isfinite(s1)
           and (not math.isfinite(s0) or s1 < 0.5 * s0))
     evidence = (f"overshoot {none_m['overshoot_deg']:.2f} -> {brake_m['overshoot_deg']:.2f} deg; turning points "
-                f"outside +-{band / DEG:g} deg: {n0} -> {n1}; settling into +-{band / DEG:g} deg "
+                f"outside +-{band / RAD_PER_DEG:g} deg: {n0} -> {n1}; settling into +-{band / RAD_PER_DEG:g} deg "
                 f"{_f(s0)} -> {_f(s1)} s; J_v {none_m['speed_integral_rad']:.3f} -> "
                 f"{brake_m['speed_integral_rad']:.3f} rad ({_pct(brake_m['speed_integral_rad'], none_m['speed_integral_rad'])})")
     return Claim("Figs 8, 10", f"The energy law with theta_alpha = {choice_deg:g} deg suppresses the vibration "
@@ -120,7 +120,7 @@ def claim_metrics_trend(sweep, selection, choice_deg) -> list[Claim]:
     near = abs(sel - choice_deg) <= 5
     band = sweep.rig.sim.settle_band
     final_err = np.abs(sweep.metric("final_error_deg"))
-    stuck = braked & (final_err > band / DEG)
+    stuck = braked & (final_err > band / RAD_PER_DEG)
     flat = _band_text(a[braked][jv[braked] <= 1.01 * jv[i_v]])
     out.append(Claim(
         "Fig 9", f"With the weight on J_v, theta_alpha = {choice_deg:g} deg is the best compromise.",
@@ -131,9 +131,9 @@ def claim_metrics_trend(sweep, selection, choice_deg) -> list[Claim]:
         f"minimum lies is not robust; the rule with weights {selection.weights.text()} selects {sel:g} deg "
         f"(score {selection.score[selection.index]:.4f} against {selection.score[list(a).index(choice_deg)]:.4f} at "
         f"{choice_deg:g} deg). "
-        + (f"With theta_alpha in {_band_text(a[stuck])} the brake stops the arm outside the +-{band / DEG:g} deg band "
+        + (f"With theta_alpha in {_band_text(a[stuck])} the brake stops the arm outside the +-{band / RAD_PER_DEG:g} deg band "
            f"and holds it there (J_e up to {np.max(je[stuck]):.2f} rad s)." if stuck.any() else
-           f"No braked case ends outside the +-{band / DEG:g} deg band.")))
+           f"No braked case ends outside the +-{band / RAD_PER_DEG:g} deg band.")))
     return out
 
 
@@ -198,7 +198,7 @@ def claim_model_vs_measured(measured, brake_run, rig, choice_deg) -> Claim:
     t_end = measured_window(measured, brake_run)
     keep = m.time <= t_end
     sim_theta = np.interp(m.time[keep], brake_run.time, brake_run["theta"])
-    rms = float(np.sqrt(np.mean((m["theta"][keep] - sim_theta) ** 2))) / DEG
+    rms = float(np.sqrt(np.mean((m["theta"][keep] - sim_theta) ** 2))) / RAD_PER_DEG
     mm = measured_metrics(measured, rig)
     sm = model_metrics_over(brake_run, rig, t_end)  # the same window as the measured run
     ev = (f"over 0-{t_end:.2f} s the RMS angle difference is {rms:.2f} deg; overshoot {mm['overshoot_deg']:.2f} "

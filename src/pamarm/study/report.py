@@ -12,8 +12,8 @@ from pamarm.sim.signals import SIGNALS
 from pamarm.study.document import Document
 from pamarm.study.sensitivity import QUANTITIES, SELECTIONS, elasticity, quantity_label
 from pamarm.study.section import PAPER_CASES_DEG
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 
 #: Columns of the per-case tables: (header, metric key or special, format). The same cells are in
 #: ``sweep.csv`` at full precision.
@@ -104,7 +104,7 @@ def build_report(inp: ReportInputs) -> Document:
     rig, sweep, sel = inp.rig, inp.sweep, inp.selection
     t = rig.task
     doc = Document("Reproducing Tomori, Midorikawa & Nakamura (2013) with pamarm")
-    paper = (abs(t.target / DEG - 60) < 1e-9 and abs(t.stiffness * DEG - 0.1) < 1e-9 and abs(t.load - 9.6) < 1e-9)
+    paper = (abs(t.target / RAD_PER_DEG - 60) < 1e-9 and abs(t.stiffness * RAD_PER_DEG - 0.1) < 1e-9 and abs(t.load - 9.6) < 1e-9)
     verdicts = {c.verdict for c in inp.claims}
     doc.para(
         "H. Tomori, Y. Midorikawa, T. Nakamura, \"Vibration control of an artificial muscle manipulator with a "
@@ -119,10 +119,10 @@ def build_report(inp: ReportInputs) -> Document:
 
     doc.heading("Conditions")
     doc.table(["quantity", "value", "paper"], [
-        ["desired angle theta_d", f"{t.target / DEG:g} deg", "60 deg"],
-        ["joint stiffness", f"{t.stiffness * DEG:g} N m/deg", "0.1 N m/deg"],
+        ["desired angle theta_d", f"{t.target / RAD_PER_DEG:g} deg", "60 deg"],
+        ["joint stiffness", f"{t.stiffness * RAD_PER_DEG:g} N m/deg", "0.1 N m/deg"],
         ["load at the link tip", f"{t.load:g} N", "9.6 N"],
-        ["initial angle (at rest, hanging = 0)", f"{t.initial_angle / DEG:g} deg", "0 deg"],
+        ["initial angle (at rest, hanging = 0)", f"{t.initial_angle / RAD_PER_DEG:g} deg", "0 deg"],
         ["horizon after the step command", f"{rig.sim.duration:g} s", "6 s (Figs 8, 10)"],
         ["theta_alpha sweep", f"{sweep.angles_deg.min():g}–{sweep.angles_deg.max():g} deg, "
                               f"{len(sweep.cases)} cases", "0–50 deg (Fig 9)"],

@@ -25,8 +25,8 @@ from pamarm.study.selection import Weights, select_from_sweep
 from pamarm.study.sensitivity import (DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, quantity_label,
                                      run_sensitivity, study_quantities)
 from pamarm.study.section import PAPER_CASES_DEG, PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, case_rig, run_sweep, sweep_csv
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 FILES = ("fig8.png", "fig9.png", "fig10.png", "fig11.png", "sweep.csv", "sensitivity.csv", "report.md",
          "report.html", "config.toml")
 
@@ -111,7 +111,7 @@ def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None,
 
     say("figures: fig8-fig11")
     t = rig.task
-    conditions = (f"theta_d = {t.target / DEG:g} deg, stiffness {t.stiffness * DEG:g} N m/deg, "
+    conditions = (f"theta_d = {t.target / RAD_PER_DEG:g} deg, stiffness {t.stiffness * RAD_PER_DEG:g} N m/deg, "
                   f"load {t.load:g} N")
     fig8_runs = {a: runs[a] for a in sorted(runs) if a in keep}
     figures = {

@@ -19,8 +19,8 @@ from pamarm.metrics import METRIC_KEYS
 from pamarm.params import ParameterError, Rig
 from pamarm.sim.engine import simulate
 from pamarm.sim.result import SimulationResult
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 
 #: The paper's sweep: theta_alpha from 0 to 50 deg in 1 deg steps (Fig 9's axis).
 PAPER_SWEEP_DEG = tuple(range(0, 51))
@@ -80,15 +80,15 @@ def case_rig(rig: Rig, theta_alpha_deg: float) -> tuple[Rig, str]:
     """The rig and law of one sweep case (theta_alpha = 0: law none)."""
     if theta_alpha_deg == 0:
         return rig, "none"
-    return rig.replace(controller={"dissipation_section": theta_alpha_deg * DEG}), "energy"
+    return rig.replace(controller={"dissipation_section": theta_alpha_deg * RAD_PER_DEG}), "energy"
 
 
 def sweep_angles(rig: Rig, angles_deg=PAPER_SWEEP_DEG) -> tuple[float, ...]:
     """The requested angles that the rig's task allows: 0 < theta_alpha <= theta_d - theta_0."""
-    span = (rig.task.target - rig.task.initial_angle) / DEG
+    span = (rig.task.target - rig.task.initial_angle) / RAD_PER_DEG
     if span <= 0:
-        raise ParameterError(f"task.target = {rig.task.target / DEG:g} deg: the theta_alpha sweep needs a rising "
-                             f"step (target above task.initial_angle = {rig.task.initial_angle / DEG:g} deg)")
+        raise ParameterError(f"task.target = {rig.task.target / RAD_PER_DEG:g} deg: the theta_alpha sweep needs a rising "
+                             f"step (target above task.initial_angle = {rig.task.initial_angle / RAD_PER_DEG:g} deg)")
     return tuple(float(a) for a in angles_deg if 0 <= a <= span + 1e-9)
 
 

@@ -296,7 +296,7 @@ def case_rig(rig: Rig, changes: dict) -> Rig:
 
 def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[str] = (), series_every: int = 10) -> dict:
     """One case: metrics, status and message (never raises for a bad case)."""
-    from pamarm.sim.engine import Status, result_metrics, run_data
+    from pamarm.sim.engine import Status, run
 
     row: dict[str, Any] = {k: math.nan for k in M.METRIC_KEYS}
     row.update(status="ok", message="", steps=0)
@@ -304,17 +304,18 @@ def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[s
         row[f"series_{name}"] = None
     try:
         this_rig = case_rig(rig, _changes(keys, values))
-        shape = (int(round(this_rig.sim.duration / this_rig.controller.sample_period)) + 1, S.N_SIGNALS)
+        # the kernel scores the run as it goes: rows are recorded only for the series asked for
+        samples = int(round(this_rig.sim.duration / this_rig.controller.sample_period)) + 1 if series else 0
         buf = getattr(_local, "buffer", None)
-        if buf is None or buf.shape != shape:
-            buf = _local.buffer = np.empty(shape)  # one buffer per worker thread: memory flat in cases
-        status, rows, steps, data = run_data(this_rig, out=buf)
+        if buf is None or buf.shape[0] != samples:
+            buf = _local.buffer = np.empty((samples, S.N_SIGNALS))  # one buffer per worker thread: memory flat in cases
+        status, rows, steps, data, metrics = run(this_rig, out=buf)
         st = Status(status)
         row["steps"] = steps
         if st is Status.OK:
-            row.update(result_metrics(this_rig, data[:rows]))
+            row.update(metrics)
         else:
-            t = data[rows - 1, S.SIG_TIME] if rows else 0.0
+            t = max(rows - 1, 0) * this_rig.controller.sample_period
             row.update(status=st.name.lower(), message=f"simulation stopped at t = {t:.4f} s: {st.message}")
         for name in series:
             row[f"series_{name}"] = data[:rows:series_every, S.INDEX[name]].tolist()

@@ -18,14 +18,16 @@ from typing import Callable
 
 import numpy as np
 
-from pamarm.study import compare as C
+from pamarm.control.registry import LAWS, FreeParameter
 from pamarm.params import ParameterError, Rig
+from pamarm.study import compare as C
+from pamarm.study.scenarios import Scenario, default_scenarios, with_setting
 
 
 @dataclass
 class TuneResult:
     law: str
-    parameter: C.FreeParameter
+    parameter: FreeParameter
     weights: tuple[float, float, float]
     grid: np.ndarray                    # SI values of the landscape
     landscape: np.ndarray               # scenarios × grid, scenario objectives (NaN: failed run)
@@ -37,7 +39,7 @@ class TuneResult:
     regret: np.ndarray                  # objective at the set optimum minus at the scenario's own
     default: float
     default_objective: float
-    scenarios: list[C.Scenario]
+    scenarios: list[Scenario]
     skipped: dict[str, str]
     evaluations: int
 
@@ -66,16 +68,16 @@ class TuneResult:
 class _Evaluator:
     """Scenario objectives of one law at parameter values (memoised)."""
 
-    def __init__(self, base: C.Baselines, law: str, fp: C.FreeParameter, weights, duration, progress, total):
+    def __init__(self, base: C.Baselines, law: str, fp: FreeParameter, weights, duration, progress, total):
         self.base, self.law, self.fp, self.w, self.duration = base, law, fp, weights, duration
         self.cache: dict[tuple[str, float], float] = {}
         self.progress, self.total, self.count = progress, total, 0
 
-    def scenario(self, sc: C.Scenario, value: float) -> float:
+    def scenario(self, sc: Scenario, value: float) -> float:
         key = (sc.name, float(value))
         if key in self.cache:
             return self.cache[key]
-        r = C.with_setting(self.base.rigs[sc.name], self.law, {self.fp.key: float(value)})
+        r = with_setting(self.base.rigs[sc.name], self.law, {self.fp.key: float(value)})
         raw = C.run_case(r, self.law)
         n = C.normalise(raw, self.base.off[sc.name], self.duration)
         v = self.w[0] * n["jv_ratio"] + self.w[1] * n["je_ratio"] + self.w[2] * n["settling_ratio"]
@@ -90,7 +92,7 @@ class _Evaluator:
         return float(np.mean(vals)) if all(math.isfinite(v) for v in vals) else math.inf
 
 
-def _refine(f: Callable[[float], float], grid: np.ndarray, values: np.ndarray, fp: C.FreeParameter,
+def _refine(f: Callable[[float], float], grid: np.ndarray, values: np.ndarray, fp: FreeParameter,
             xatol: float) -> tuple[float, float]:
     """Bounded Brent search in the grid cell around the best grid point; the better of the two wins."""
     from scipy.optimize import minimize_scalar
@@ -114,15 +116,15 @@ def _refine(f: Callable[[float], float], grid: np.ndarray, values: np.ndarray, f
     return best_x, best_f
 
 
-def tune(rig: Rig, scenarios: list[C.Scenario] | None = None, law: str = "energy", parameter: str | None = None, *,
+def tune(rig: Rig, scenarios: list[Scenario] | None = None, law: str = "energy", parameter: str | None = None, *,
          weights: tuple[float, float, float] = (1.0, 1.0, 0.0), points: int = 17, lower: float | None = None,
          upper: float | None = None, per_scenario: bool = True,
          progress: Callable[[int, int], None] | None = None) -> TuneResult:
     """Optimise ``parameter`` (default: the law's first free parameter) of ``law`` for the mean
-    objective over ``scenarios`` (default: :func:`pamarm.study.compare.default_scenarios`)."""
-    params = C.FREE_PARAMETERS.get(law)
-    if law not in C.FREE_PARAMETERS or not params:
-        tunable = [k for k, v in C.FREE_PARAMETERS.items() if v]
+    objective over ``scenarios`` (default: :func:`pamarm.study.scenarios.default_scenarios`)."""
+    params = LAWS[law].free if law in LAWS else ()
+    if not params:
+        tunable = [k for k, v in LAWS.items() if v.free]
         raise ParameterError(f"--law {law}: no free parameter to tune; tunable laws: {', '.join(tunable)}")
     if parameter is None:
         fp = params[0]
@@ -142,7 +144,7 @@ def tune(rig: Rig, scenarios: list[C.Scenario] | None = None, law: str = "energy
     if not (lo < hi) or (fp.log and lo <= 0):
         raise ParameterError(f"tuning bounds [{fp.display(lo):g}, {fp.display(hi):g}] {fp.unit} of {fp.key}: "
                              f"expected lower < upper{' and lower > 0 (log scale)' if fp.log else ''}")
-    scenarios = C.default_scenarios(rig) if scenarios is None else scenarios
+    scenarios = default_scenarios(rig) if scenarios is None else scenarios
     base = C.baselines(rig, scenarios)
     grid = np.geomspace(lo, hi, points) if fp.log else np.linspace(lo, hi, points)
     n = len(base.scenarios)
@@ -158,9 +160,12 @@ def tune(rig: Rig, scenarios: list[C.Scenario] | None = None, law: str = "energy
         else:
             i = int(np.nanargmin(landscape[k]))
             x, fx = float(grid[i]), float(landscape[k, i])
+        at_set = ev.scenario(sc, optimum)
+        if at_set < fx:  # the local search missed a better point: the set optimum is one
+            x, fx = optimum, at_set
         opt_s.append(x)
         obj_s.append(fx)
-        regret.append(ev.scenario(sc, optimum) - fx)
+        regret.append(at_set - fx)
     default = getattr(rig.controller, fp.key)
     default_f = ev.mean(default)
     if progress is not None:

@@ -1,0 +1,147 @@
+"""Everything a run needs, computed once from a rig: tables, controllers and the packed records.
+
+What depends only on a part of the rig is cached on that part (the muscle table and its packed
+form on the muscle section, the drive map on the brake section, a law's compiled function on the
+law), so that the cases of a sweep, which change a few keys each, pay only for what they change.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Callable
+
+import numpy as np
+
+from pamarm._jit import call, is_cached
+from pamarm.control.laws import law_function, law_parameters, yield_map_arrays
+from pamarm.control.pressure import PressureController
+from pamarm.control.registry import get_law
+from pamarm.models.driver import driver_record
+from pamarm.models.muscle import MuscleGeometry, MuscleTable, build_muscle_table
+from pamarm.models.sensors import NOISE_COLUMNS
+from pamarm.params import MuscleParams, Rig
+from pamarm.sim import signals as S
+from pamarm.sim.kernel import simulate_kernel
+from pamarm.sim.model import plant_record
+from pamarm.sim.schemes import MIDPOINT, SCHEME_IDS
+from pamarm.sim.tick import command_ring
+
+#: Called once a process, before the kernel is first compiled when the disk cache does not hold it
+#: (the command line sets it to print a notice; a library user may set it too).
+compile_notice: Callable[[], None] | None = None
+_cache_checked = False
+
+
+def _check_cache() -> None:
+    global _cache_checked
+    _cache_checked = True
+    if compile_notice is not None and not is_cached(simulate_kernel):
+        compile_notice()
+
+
+#: The current driver's PI loop is stepped at no more than this under the midpoint scheme [s]
+#: (it models a fast analog loop; the first-order scheme steps it at sim.dt, as it always did).
+CURRENT_DRIVER_MAX_STEP = 1e-4
+
+
+@functools.lru_cache(maxsize=32)
+def muscle_table(params: MuscleParams) -> MuscleTable:
+    """The static muscle table for a muscle parameter set (cached: it depends on nothing else)."""
+    geometry = MuscleGeometry(
+        segment_length=params.segment_length,
+        n_segments=params.n_segments,
+        rest_radius=params.rest_radius,
+        wall_thickness=params.wall_thickness,
+        elastic_modulus=params.elastic_modulus,
+        rubber_law=params.rubber_law,
+        profile=params.profile,
+    )
+    return build_muscle_table(geometry, eps_min=params.eps_min, eps_max=params.eps_max, n=params.table_points)
+
+
+@functools.lru_cache(maxsize=32)
+def packed_table(params: MuscleParams) -> np.ndarray:
+    """The muscle table of ``params`` packed for the compiled code (read-only, shared)."""
+    packed = muscle_table(params).packed()
+    packed.setflags(write=False)
+    return packed
+
+
+@functools.lru_cache(maxsize=64)
+def drive_map(brake) -> tuple[np.ndarray, np.ndarray]:
+    """The drive map arrays of a brake section (read-only, shared)."""
+    mv, my = yield_map_arrays(brake)
+    mv.setflags(write=False)
+    my.setflags(write=False)
+    return mv, my
+
+
+def drive_steps(rig: Rig) -> tuple[int, float]:
+    """(driver steps per integration stage, driver step [s]) for the rig's scheme: the euler scheme
+    steps the drive once per step; the midpoint scheme twice (to the half step and on), the
+    current driver in sub-steps of at most :data:`CURRENT_DRIVER_MAX_STEP`."""
+    dt = rig.sim.dt
+    if SCHEME_IDS[rig.sim.scheme] != MIDPOINT:
+        return 1, dt
+    half = 0.5 * dt
+    n = 1 if rig.brake.driver == "voltage" else max(1, math.ceil(half / CURRENT_DRIVER_MAX_STEP * (1 - 1e-12)))
+    return n, half / n
+
+
+class Setup:
+    """Everything a run needs, computed once from a rig: tables, controller, packed records."""
+
+    def __init__(self, rig: Rig, law: str | None = None):
+        self.rig = rig
+        self.law = law or rig.controller.law
+        self.law_id = get_law(self.law).law_id
+        self.table = muscle_table(rig.muscle)
+        self.packed_table = packed_table(rig.muscle)
+        self.pressure = PressureController(rig, self.table)
+        tgt = self.pressure.target
+        self.law_params = law_parameters(rig, tgt.area_slope_flexor, tgt.area_slope_extensor, self.law)
+        self.law_fn = law_function(self.law)
+        self.map_voltage, self.map_yield = drive_map(rig.brake)
+        self.plant = plant_record(rig, self.table)
+        self.scheme = SCHEME_IDS[rig.sim.scheme]
+        self.drive_substeps, driver_dt = drive_steps(rig)
+        self.driver = driver_record(rig.brake, driver_dt)
+        period = rig.controller.sample_period
+        self.steps_per_period = int(round(period / rig.sim.dt))
+        self.n_periods = int(round(rig.sim.duration / period))
+        self.delay_periods = int(round(rig.pneumatics.valve_dead_time / period))
+        self.p_initial = (float(self.pressure.initial.flexor), float(self.pressure.initial.extensor))
+        self.p_target = (float(self.pressure.target.flexor), float(self.pressure.target.extensor))
+        self.task = (rig.task.target, rig.task.initial_angle, rig.sim.settle_band)
+
+    def noise(self, rows: int | None = None) -> np.ndarray:
+        """The pre-drawn sensor noise, one row per control sample (``rows``, default the run's);
+        empty when the sensors are noise-free."""
+        s = self.rig.sensors
+        if s.angle_noise == 0.0 and s.force_noise == 0.0 and s.pressure_noise == 0.0:
+            return np.zeros((0, NOISE_COLUMNS))
+        rng = np.random.default_rng(s.seed)
+        return rng.standard_normal((self.n_periods + 1 if rows is None else rows, NOISE_COLUMNS))
+
+    def ring(self) -> np.ndarray:
+        """A fresh dead-time ring at the initial commands."""
+        return command_ring(self.delay_periods, *self.p_initial)
+
+    def output(self, record: bool = True) -> np.ndarray:
+        """A buffer for the run's rows (with ``record=False``: none, the kernel keeps only the metrics)."""
+        return np.empty((self.n_periods + 1 if record else 0, S.N_SIGNALS))
+
+    def run_kernel(self, out: np.ndarray | None = None):
+        """Run the compiled kernel into ``out`` (default: a new buffer of every row; a buffer of no
+        rows records nothing); returns (status, rows, steps, out, metrics)."""
+        if out is None:
+            out = self.output()
+        if not _cache_checked:
+            _check_cache()
+        status, rows, steps, metrics = call(simulate_kernel, 
+            self.plant, self.driver, self.drive_substeps, self.packed_table, self.map_voltage, self.map_yield,
+            self.law_id, self.law_fn, self.law_params, self.noise(), self.n_periods, self.steps_per_period,
+            self.delay_periods, self.p_initial, self.p_target, self.scheme, self.ring(), out, self.task,
+        )
+        return int(status), int(rows), int(steps), out, metrics
