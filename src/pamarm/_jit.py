@@ -4,10 +4,12 @@
 code is the same either way.
 
 Compiled functions are cached on disk, release the GIL and are marked ``forceinline``: LLVM inlines
-every helper into its caller, so the simulation's hot loop makes no calls and counts no
-references, and parameters passed as named tuples cost nothing. (numba's own ``inline="always"``
-inlines before type inference instead; it gives the same machine code here but more than doubles
-the compile time of the kernel, so it is not used.)
+every helper into its caller, so the simulation's hot loop makes no calls, and parameters passed
+as named tuples cost nothing. (numba's own ``inline="always"`` inlines before type inference
+instead; it gives the same speed here but more than doubles the compile time of the kernel, so it
+is not used.) The one fast-math flag allowed is ``contract``: a multiply and an add may fuse into
+one rounding (an FMA instruction), which shortens the step's chain of dependent operations by
+about a tenth and changes results only in their last bits.
 """
 
 import os
@@ -48,7 +50,7 @@ else:
         return dispatcher
 
     def jit(fn=None, **kw):
-        opts = {"cache": True, "nogil": True, "error_model": "numpy", "forceinline": True}
+        opts = {"cache": True, "nogil": True, "error_model": "numpy", "forceinline": True, "fastmath": {"contract"}}
         opts.update(kw)
         if fn is None:
             return lambda f: _cached(numba.njit(**opts)(f)) if opts["cache"] else numba.njit(**opts)(f)

@@ -12,8 +12,8 @@ into the yield command clip(τ, 0, T_max − T_off) (spec §16.10) and the volta
 map, and updates the nominal observer of the capacity the brake develops (used by switching laws).
 
 The laws are registered at the bottom of this module (:mod:`pamarm.control.registry`); the
-compiled dispatch :func:`law_torque` runs the laws registered here through a static branch and
-any law registered later through a function pointer (``law_fn``).
+compiled dispatch runs the laws registered here through a static branch
+(:func:`builtin_law_torque`) and any law registered later through a function pointer (``law_fn``).
 """
 
 from __future__ import annotations
@@ -268,26 +268,25 @@ BUILTIN_STEPS = tuple(law.step for law in LAWS.values())
 N_BUILTIN = len(BUILTIN_STEPS)
 
 
-def law_torque(law_id, law_fn, p, s, frame, kinetic, elastic):
-    """(τ, latch) of law ``law_id``. Compiled, it is a static branch over the laws registered in
-    this module (generated from the registry, :func:`_compiled_law_torque`) and a call through
-    ``law_fn`` (a compiled function pointer, :func:`law_function`) for a law registered
-    elsewhere; in plain Python it calls the registered step."""
+def builtin_law_torque(law_id, p, s, frame, kinetic, elastic):
+    """(τ, latch) of law ``law_id``, one of the laws registered in this module. Compiled, it is an
+    if/elif chain over :data:`BUILTIN_STEPS`, written out from the registry
+    (:func:`_compiled_builtin_law_torque`); in plain Python it calls the registered step."""
     return LAWS_BY_ID[law_id].step(p, s, frame, kinetic, elastic)
 
 
 if not NOJIT:
     from numba.extending import overload
 
-    @overload(law_torque, jit_options={"forceinline": True})
-    def _compiled_law_torque(law_id, law_fn, p, s, frame, kinetic, elastic):
-        """An if/elif chain over :data:`BUILTIN_STEPS`, written out from the registry: as fast as a
-        hand-written dispatch (a loop over the laws, ``literal_unroll``, costs three times the law)."""
-        lines = ["def dispatch(law_id, law_fn, p, s, frame, kinetic, elastic):"]
+    @overload(builtin_law_torque, jit_options={"forceinline": True})
+    def _compiled_builtin_law_torque(law_id, p, s, frame, kinetic, elastic):
+        """The static dispatch, as fast as a hand-written one (a loop over the laws with
+        ``literal_unroll`` costs three times the law)."""
+        lines = ["def dispatch(law_id, p, s, frame, kinetic, elastic):"]
         for i in range(N_BUILTIN):
             lines.append(f"    {'if' if i == 0 else 'elif'} law_id == {i}:")
             lines.append(f"        return step_{i}(p, s, frame, kinetic, elastic)")
-        lines.append("    return law_fn(p, s, frame, kinetic, elastic)")
+        lines.append("    return 0.0, s.active")
         scope = {f"step_{i}": step for i, step in enumerate(BUILTIN_STEPS)}
         exec("\n".join(lines), scope)
         return scope["dispatch"]
@@ -296,13 +295,18 @@ if not NOJIT:
 @jit
 def brake_law_step(law_id, law_fn, p, s, frame, map_voltage, map_yield):
     """One control sample of brake law ``law_id``: (:class:`LawOutput`, new :class:`LawState`).
+    ``law_fn``: :func:`law_function` of the law (called only for a law registered elsewhere than
+    in this module).
 
     τ is clipped to [0, T_max]; the yield command is clip(τ, 0, T_max − T_off) (spec §16.10),
     turned into a voltage by the inverse drive map; the capacity observer follows the yield command
     through the drive's nominal first-order lag.
     """
     kinetic, elastic = vibration_energy(p, frame)
-    torque, active = law_torque(law_id, law_fn, p, s, frame, kinetic, elastic)
+    if law_id < N_BUILTIN:
+        torque, active = builtin_law_torque(law_id, p, s, frame, kinetic, elastic)
+    else:  # a law registered elsewhere: through its compiled function pointer (plain Python: its step)
+        torque, active = law_fn(p, s, frame, kinetic, elastic)
     torque = min(max(torque, 0.0), p.max_torque)
     yield_cmd = min(max(torque, 0.0), p.max_torque - p.off_torque)
     # nominal first-order observer of the capacity the brake develops (used by switching laws)

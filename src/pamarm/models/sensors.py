@@ -22,9 +22,27 @@ class Frame(NamedTuple):
 
 FRAME_NAMES = Frame._fields
 
-#: Column order of a pre-drawn noise array (one row per control sample): angle, two forces,
-#: two pressures (standard normal; scaled by the sensor noise levels in ``measure``).
-NOISE_COLUMNS = 5
+class NoiseDraws(NamedTuple):
+    """One sample's standard normal draws of the sensor noise (scaled by the noise levels in
+    :func:`measure`); a pre-drawn noise array has these columns, one row per control sample."""
+
+    angle: float
+    force_flexor: float
+    force_extensor: float
+    pressure_flexor: float
+    pressure_extensor: float
+
+
+NOISE_COLUMNS = len(NoiseDraws._fields)
+NO_NOISE = NoiseDraws(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@jit
+def noise_draws(noise, row):
+    """Row ``row`` of a pre-drawn noise array, or no noise if the array is empty."""
+    if noise.shape[0] == 0:
+        return NO_NOISE
+    return NoiseDraws(noise[row, 0], noise[row, 1], noise[row, 2], noise[row, 3], noise[row, 4])
 
 
 @jit
@@ -37,24 +55,20 @@ def quantise(value, resolution):
 
 @jit
 def measure(theta, omega, force_flexor, force_extensor, gauge_flexor, gauge_extensor, resolution, velocity_mode,
-            previous_angle, period, noise, noise_row, angle_noise, force_noise, pressure_noise):
-    """The :class:`Frame` the rig's sensors report for the true state.
+            previous_angle, period, draws, angle_noise, force_noise, pressure_noise):
+    """The :class:`Frame` the rig's sensors report for the true state; ``draws``: this sample's
+    :class:`NoiseDraws`.
 
     velocity_mode 0: the true rate sampled (model_spec §16.9); 1: backward difference of the
     encoder angle over one period (``previous_angle``; NaN on the first sample gives 0).
     """
-    n_angle = n_f1 = n_f2 = n_p1 = n_p2 = 0.0
-    if noise.shape[0] > 0:
-        n_angle = angle_noise * noise[noise_row, 0]
-        n_f1 = force_noise * noise[noise_row, 1]
-        n_f2 = force_noise * noise[noise_row, 2]
-        n_p1 = pressure_noise * noise[noise_row, 3]
-        n_p2 = pressure_noise * noise[noise_row, 4]
-    angle = quantise(theta + n_angle, resolution)
+    angle = quantise(theta + angle_noise * draws.angle, resolution)
     if velocity_mode == 0:
         velocity = omega
     elif math.isnan(previous_angle):
         velocity = 0.0
     else:
         velocity = (angle - previous_angle) / period
-    return Frame(angle, velocity, force_flexor + n_f1, force_extensor + n_f2, gauge_flexor + n_p1, gauge_extensor + n_p2)
+    return Frame(angle, velocity, force_flexor + force_noise * draws.force_flexor,
+                 force_extensor + force_noise * draws.force_extensor, gauge_flexor + pressure_noise * draws.pressure_flexor,
+                 gauge_extensor + pressure_noise * draws.pressure_extensor)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pamarm._jit import call, jit
 from pamarm.params import PamarmError, Rig
 from pamarm.runtime import protocol as P
+from pamarm.models.sensors import noise_draws
 from pamarm.sim import tick as T
 from pamarm.sim.model import NO_WORK, initial_state, muscle_sample
 from pamarm.sim.schemes import advance as advance_plant
@@ -40,7 +41,7 @@ def sense(plant, table, state, noise, noise_row):
     sampled rate (the rig's own estimate: the host differentiates the encoder itself when its rig
     file asks for ``sensors.velocity = "difference"``)."""
     sample = muscle_sample(plant, table, state.theta, state.p_flexor, state.p_extensor)
-    return T.sense(plant, state, sample, noise, noise_row, math.nan, 0)
+    return T.sense(plant, state, sample, noise_draws(noise, noise_row), math.nan, 0)
 
 
 @jit

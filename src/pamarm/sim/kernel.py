@@ -21,6 +21,7 @@ from pamarm.control.laws import INITIAL_STATE, brake_law_step
 from pamarm.metrics import (NO_BALANCE, NO_BRAKE, NO_STEP, Metrics, _balance_pass, _brake_pass, _step_pass, add_balance,
                             add_brake, add_step, balance_result, brake_result, step_result)
 from pamarm.models.arm import potential_energy
+from pamarm.models.sensors import NO_NOISE, NoiseDraws
 from pamarm.sim.model import NO_WORK, initial_state, muscle_sample
 from pamarm.sim.schemes import advance
 from pamarm.sim.signals import COL
@@ -71,7 +72,11 @@ def simulate_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield
             break
         # --- control sample: sensors, controller, held outputs ---
         sample = muscle_sample(plant, table, state.theta, state.p_flexor, state.p_extensor)
-        frame = sense(plant, state, sample, noise, k, previous_angle, velocity_mode)
+        if noise.shape[0] > 0:  # read here, not in a helper: an array passed on costs a reference count
+            draws = NoiseDraws(noise[k, 0], noise[k, 1], noise[k, 2], noise[k, 3], noise[k, 4])
+        else:
+            draws = NO_NOISE
+        frame = sense(plant, state, sample, draws, previous_angle, velocity_mode)
         previous_angle = frame.angle
         law_out, law_state = brake_law_step(law_id, law_fn, law_params, law_state, frame, map_voltage, map_yield)
         held, slot = apply_commands(plant, ring, slot, delay_periods, p_target[0], p_target[1], law_out.voltage,

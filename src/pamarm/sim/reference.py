@@ -35,6 +35,7 @@ from scipy.sparse import csc_matrix
 
 from pamarm import metrics as M
 from pamarm.control.laws import INITIAL_STATE
+from pamarm.control.registry import get_law
 from pamarm.control.laws import brake_law_step as _brake_law_step
 from pamarm.errors import ParameterError, PamarmError
 from pamarm.models.arm import potential_energy as _potential_energy
@@ -44,6 +45,7 @@ from pamarm.params import Rig
 from pamarm.sim import tick as T
 from pamarm.sim.kernel import rows_metrics
 from pamarm.models.driver import DRIVER_AT_REST
+from pamarm.models.sensors import noise_draws as _noise_draws
 from pamarm.sim.model import Held, PlantState, Torques, Work
 from pamarm.sim.model import arm_gravity as _arm_gravity
 from pamarm.sim.model import initial_state as _initial_state
@@ -64,6 +66,7 @@ potential_energy = _py(_potential_energy)
 chamber_pressure_rate = _py(_chamber_pressure_rate)
 iso6358_mass_flow = _py(_iso6358_mass_flow)
 muscle_sample = _py(_muscle_sample)
+noise_draws = _py(_noise_draws)
 arm_gravity = _py(_arm_gravity)
 initial_state = _py(_initial_state)
 # the control tick, as the kernel runs it
@@ -300,6 +303,7 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
     ring = setup.ring()
     p_target = setup.p_target
     velocity_mode = int(pp.velocity_mode)
+    law_step = get_law(setup.law).step  # the law itself (here in Python), not its compiled pointer
 
     y = np.zeros(Y_SIZE)
     y[:7] = initial_state(pp, *setup.p_initial)[:7]
@@ -321,9 +325,9 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
             break
         # --- control sample: the kernel's tick ---
         tau_m, tau_g, tau_d, sample = plant.external(state.theta, state.omega, state.p_flexor, state.p_extensor)
-        frame = sense(pp, state, sample, noise, k, previous_angle, velocity_mode)
+        frame = sense(pp, state, sample, noise_draws(noise, k), previous_angle, velocity_mode)
         previous_angle = frame.angle
-        law_out, law_state = brake_law_step(setup.law_id, setup.law_fn, setup.law_params, law_state, frame,
+        law_out, law_state = brake_law_step(setup.law_id, law_step, setup.law_params, law_state, frame,
                                             setup.map_voltage, setup.map_yield)
         plant.held, slot = apply_commands(pp, ring, slot, delay, p_target[0], p_target[1], law_out.voltage,
                                           setup.map_voltage, setup.map_yield)

@@ -43,13 +43,14 @@ def check_status(plant, state):
 
 
 @jit
-def sense(plant, state, sample, noise, noise_row, previous_angle, velocity_mode):
+def sense(plant, state, sample, draws, previous_angle, velocity_mode):
     """The :class:`~pamarm.models.sensors.Frame` of ``state``; ``sample`` is its
-    :class:`~pamarm.sim.model.MuscleSample` (the load cells read the muscle forces)."""
+    :class:`~pamarm.sim.model.MuscleSample` (the load cells read the muscle forces), ``draws`` the
+    sample's :class:`~pamarm.models.sensors.NoiseDraws`."""
     patm = plant.atmospheric_pressure
     return measure(state.theta, state.omega, sample.force_flexor, sample.force_extensor, state.p_flexor - patm,
                    state.p_extensor - patm, plant.encoder_resolution, velocity_mode, previous_angle,
-                   plant.sample_period, noise, noise_row, plant.angle_noise, plant.force_noise, plant.pressure_noise)
+                   plant.sample_period, draws, plant.angle_noise, plant.force_noise, plant.pressure_noise)
 
 
 def command_ring(delay_periods: int, p_flexor: float, p_extensor: float) -> np.ndarray:
