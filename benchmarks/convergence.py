@@ -1,10 +1,10 @@
-"""Convergence of the fixed-step engine against the reference solver (the README's study).
+"""Convergence of the fixed-step schemes against the reference solver (docs/performance.md).
 
-    python benchmarks/convergence.py [--duration 6] [--law energy] [--theta-alpha 30]
+    python benchmarks/convergence.py [--duration 6] [--law energy] [--theta-alpha 30] [--scheme midpoint]
 
-Runs the reference once (Radau, rtol 1e-8), then the fixed-step engine at steps that divide the
-1 ms control period, and prints the RMS angle error, the worst relative metric difference and the
-fitted slope of log(error) against log(dt).
+Runs the reference once (Radau, rtol 1e-8), then the fixed-step engine with the scheme at steps
+that divide the 1 ms control period, and prints the RMS angle error, the worst relative metric
+difference and the fitted slope of log(error) against log(dt).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ def main() -> None:
     ap.add_argument("--law", default="energy")
     ap.add_argument("--theta-alpha", type=float, default=30.0)
     ap.add_argument("--rtol", type=float, default=1e-8)
+    ap.add_argument("--scheme", default="midpoint", choices=("midpoint", "euler"))
     args = ap.parse_args()
     rig = load_rig(None, [f"sim.duration={args.duration}", f"controller.law={args.law}",
                           f"controller.dissipation_section={math.radians(args.theta_alpha)!r}"])
@@ -35,13 +36,13 @@ def main() -> None:
     print("|---|---|---|---|")
     errors = []
     for dt in STEPS:
-        a = agreement(simulate(rig.replace(sim={"dt": dt})), ref)
+        a = agreement(simulate(rig.replace(sim={"dt": dt, "scheme": args.scheme})), ref)
         worst = max(a["metrics"], key=lambda k: a["metrics"][k][2])
         errors.append(a["rms_deg"])
         print(f"| {dt:g} | {a['rms_deg']:.3g} | {a['max_deg']:.3g} | {worst} ({100 * a['metrics'][worst][2]:.3g} %) |",
               flush=True)
     slope = np.polyfit(np.log(STEPS), np.log(errors), 1)[0]
-    print(f"\nslope of log(RMS error) against log(dt): {slope:.3f}")
+    print(f"\n{args.scheme}: slope of log(RMS error) against log(dt): {slope:.3f}")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,9 @@
 """Fixed-step engine against the reference solver on the paper's cases (the README's table).
 
-    python benchmarks/reference_agreement.py [--duration 6] [--dt 5e-5] [--json FILE]
+    python benchmarks/reference_agreement.py [--duration 6] [--dt 5e-5] [--scheme euler] [--json FILE]
 
 Runs the no-brake case and the energy law with theta_alpha = 10, 20, 30, 40 deg on the built-in
-rig, each with the fixed-step engine (the rig's sim.dt) and with the reference solver (Radau,
+rig, each with the fixed-step engine (the rig's sim.dt and sim.scheme) and with the reference solver (Radau,
 rtol 1e-8), and prints one Markdown row per case.
 """
 
@@ -30,6 +30,7 @@ def main() -> None:
     ap.add_argument("--method", default="Radau")
     ap.add_argument("--rtol", type=float, default=1e-8)
     ap.add_argument("--dt", type=float, help="fixed-step engine step [s] (default: the rig's sim.dt)")
+    ap.add_argument("--scheme", choices=("midpoint", "euler"), help="fixed-step scheme (default: the rig's sim.scheme)")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
     rows = []
@@ -38,7 +39,8 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for name, sets in CASES:
         rig = load_rig(None, sets + [f"sim.duration={args.duration}"])
-        fixed = simulate(rig.replace(sim={"dt": args.dt}) if args.dt else rig)
+        sim = {k: v for k, v in (("dt", args.dt), ("scheme", args.scheme)) if v is not None}
+        fixed = simulate(rig.replace(sim=sim) if sim else rig)
         t0 = time.perf_counter()
         ref = simulate_reference(rig, method=args.method, rtol=args.rtol)
         seconds = time.perf_counter() - t0

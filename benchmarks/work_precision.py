@@ -4,12 +4,14 @@ cost, for each scheme and step, on the paper's case and on a seeded random set o
     python benchmarks/work_precision.py [--scenarios 30] [--seed 14] [--duration 3] [--out DIR]
 
 The judge is the reference solver (``simulate_reference``, Radau at rtol 1e-8: adaptive, implicit,
-event-located stick-slip), run once per case; its runs are cached in ``--cache`` (default: a
-``work_precision_cache`` folder beside ``--out``) so that the table can be redrawn. The paper's case
+event-located stick-slip), run once per case (10-80 s each); its runs are cached in ``--cache``
+(default: ``pamarm-work-precision`` in the system's temporary folder) so that the table can be
+redrawn. The paper's case
 (energy law, theta_alpha = 30 deg, and the brake off; 6 s) is also compared with the first-order
 scheme at dt = 1e-5 s, the criterion of earlier versions. Cost is the kernel's steps per run and its
-warm wall time (best of ``--repeat`` runs in this process; the ratio between schemes is what holds
-on a loaded machine). The random set: target 25-100 deg, stiffness 0.05-0.3 N m/deg, load 0-15 N,
+warm wall time on the paper's case: the best of ``--repeat`` runs, taken over ``--rounds`` rounds
+that time every scheme and step in turn, so that a busy spell of the machine does not fall on one
+of them alone. The random set: target 25-100 deg, stiffness 0.05-0.3 N m/deg, load 0-15 N,
 the energy law (theta_alpha 10-40 deg, clipped to the span) or the brake off, coil lag 5-50 ms,
 joint damping 0.005-0.02 N m s/rad; a draw the pressure controller cannot realise is drawn again.
 
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import tempfile
 import time
 from pathlib import Path
 
@@ -84,17 +87,19 @@ def reference_run(name: str, rig, cache: Path, rtol: float) -> tuple[np.ndarray,
     return ref["theta"], ref.metrics
 
 
-def kernel_cost(rig, repeat: int) -> tuple[int, float]:
-    """(steps, best warm wall time [ms]) of the kernel on ``rig``."""
-    setup = Setup(rig)
-    out = setup.output()
-    _, _, steps, _, _ = setup.run_kernel(out)
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        setup.run_kernel(out)
-        best = min(best, time.perf_counter() - t0)
-    return steps, best * 1e3
+def kernel_costs(rigs: dict, repeat: int, rounds: int) -> dict:
+    """{key: (steps, best warm wall time [ms])} of the kernel on each rig of ``rigs``."""
+    setups = {key: Setup(rig) for key, rig in rigs.items()}
+    outs = {key: s.output() for key, s in setups.items()}
+    steps = {key: s.run_kernel(outs[key])[2] for key, s in setups.items()}  # compile or load once
+    best = {key: math.inf for key in rigs}
+    for _ in range(rounds):
+        for key, setup in setups.items():
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                setup.run_kernel(outs[key])
+                best[key] = min(best[key], time.perf_counter() - t0)
+    return {key: (steps[key], best[key] * 1e3) for key in rigs}
 
 
 def rms_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -108,11 +113,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=14)
     ap.add_argument("--duration", type=float, default=3.0, help="horizon of the random scenarios [s]")
     ap.add_argument("--rtol", type=float, default=1e-8)
-    ap.add_argument("--repeat", type=int, default=7, help="warm kernel runs timed per scheme and step")
+    ap.add_argument("--repeat", type=int, default=5, help="warm kernel runs timed per scheme, step and round")
+    ap.add_argument("--rounds", type=int, default=6, help="rounds of timing over every scheme and step")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent.parent / "docs")
     ap.add_argument("--cache", type=Path)
     args = ap.parse_args()
-    cache = args.cache or args.out / "work_precision_cache"
+    cache = args.cache or Path(tempfile.gettempdir()) / "pamarm-work-precision"
     cache.mkdir(parents=True, exist_ok=True)
     base = load_rig()
     paper = [("paper, energy law 30 deg", base), ("paper, brake off", base.replace(controller={"law": "none"}))]
@@ -122,34 +128,37 @@ def main() -> None:
     refs = {name: reference_run(name, rig, cache, args.rtol) for name, rig in paper + randoms}
     fine = {name: simulate(rig.replace(sim={"scheme": "euler", "dt": 1e-5}))["theta"] for name, rig in paper}
 
+    grid = [(scheme, dt) for scheme, steps in GRID.items() for dt in steps]
+    print(f"timing the kernel: {args.rounds} rounds of {args.repeat} runs per scheme and step", flush=True)
+    costs = kernel_costs({key: base.replace(sim={"scheme": key[0], "dt": key[1]}) for key in grid}, args.repeat,
+                         args.rounds)
     rows = []
-    for scheme, steps in GRID.items():
-        for dt in steps:
-            def at(rig):
-                return rig.replace(sim={"scheme": scheme, "dt": dt})
+    for scheme, dt in grid:
+        def at(rig):
+            return rig.replace(sim={"scheme": scheme, "dt": dt})
 
-            n_steps, ms = kernel_cost(at(base), args.repeat)
-            row = {"scheme": scheme, "dt": dt, "steps": n_steps, "kernel_ms": ms,
-                   "note": DEFAULTS.get((scheme, dt), "")}
-            for name, rig in paper:
-                r = simulate(at(rig))
-                key, rel = worst_metric(r.metrics, refs[name][1])
-                row[name] = {"rms_vs_reference_deg": rms_deg(r["theta"], refs[name][0]),
-                             "rms_vs_euler_1e-5_deg": rms_deg(r["theta"], fine[name]),
-                             "worst_metric": key, "worst_metric_rel": rel}
-            errors = []
-            for name, rig in randoms:
-                r = simulate(at(rig), throw=False)
-                errors.append(rms_deg(r["theta"], refs[name][0]) if r.ok else math.inf)
-            errors = np.array(errors)
-            worst = int(np.argmax(errors))
-            row["random"] = {"median_deg": float(np.median(errors)), "worst_deg": float(errors[worst]),
-                             "worst_case": randoms[worst][0], "p90_deg": float(np.quantile(errors, 0.9)),
-                             "over_0.01_deg": int(np.sum(errors > 0.01)), "errors_deg": errors.tolist()}
-            rows.append(row)
-            print(f"  {scheme} dt {dt:g}: {n_steps} steps, {ms:.3f} ms, paper {row[paper[0][0]]['rms_vs_reference_deg']:.4f} "
-                  f"deg, random median {row['random']['median_deg']:.4f} worst {row['random']['worst_deg']:.4f} deg",
-                  flush=True)
+        n_steps, ms = costs[(scheme, dt)]
+        row = {"scheme": scheme, "dt": dt, "steps": n_steps, "kernel_ms": ms,
+               "note": DEFAULTS.get((scheme, dt), "")}
+        for name, rig in paper:
+            r = simulate(at(rig))
+            key, rel = worst_metric(r.metrics, refs[name][1])
+            row[name] = {"rms_vs_reference_deg": rms_deg(r["theta"], refs[name][0]),
+                         "rms_vs_euler_1e-5_deg": rms_deg(r["theta"], fine[name]),
+                         "worst_metric": key, "worst_metric_rel": rel}
+        errors = []
+        for name, rig in randoms:
+            r = simulate(at(rig), throw=False)
+            errors.append(rms_deg(r["theta"], refs[name][0]) if r.ok else math.inf)
+        errors = np.array(errors)
+        worst = int(np.argmax(errors))
+        row["random"] = {"median_deg": float(np.median(errors)), "worst_deg": float(errors[worst]),
+                         "worst_case": randoms[worst][0], "p90_deg": float(np.quantile(errors, 0.9)),
+                         "over_0.01_deg": int(np.sum(errors > 0.01)), "errors_deg": errors.tolist()}
+        rows.append(row)
+        print(f"  {scheme} dt {dt:g}: {n_steps} steps, {ms:.3f} ms, paper {row[paper[0][0]]['rms_vs_reference_deg']:.4f} "
+              f"deg, random median {row['random']['median_deg']:.4f} worst {row['random']['worst_deg']:.4f} deg",
+              flush=True)
 
     print_tables(rows, [n for n, _ in paper], len(randoms), args)
     document = {"rows": rows, "random_scenarios": [n for n, _ in randoms], "seed": args.seed,
@@ -192,6 +201,7 @@ def figure(rows, paper_names, path: Path, n_random: int) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FormatStrFormatter
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), sharey=True)
     for scheme, marker in (("euler", "o"), ("midpoint", "s")):
@@ -206,7 +216,10 @@ def figure(rows, paper_names, path: Path, n_random: int) -> None:
             axes[0].annotate(f"{r['dt'] * 1e3:g} ms", (r["kernel_ms"], r[paper_names[0]]["rms_vs_reference_deg"]),
                              fontsize=6, xytext=(3, 3), textcoords="offset points")
     for ax, title in zip(axes, ("the paper's case (6 s)", f"{n_random} random scenarios")):
-        ax.set_xlabel("kernel time per run [ms] (warm, this machine)")
+        ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
+        ax.tick_params(axis="x", which="minor", labelsize=7)
+        ax.set_xlabel("kernel time per run of the paper's case [ms] (warm, this machine)")
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)

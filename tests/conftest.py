@@ -1,6 +1,11 @@
 import math
+import os
+import tempfile
 
 import pytest
+
+# what pamarm caches on disk (the muscle tables) goes to a folder of this session, not the user's
+os.environ.setdefault("PAMARM_CACHE_DIR", tempfile.mkdtemp(prefix="pamarm-test-cache-"))
 
 from pamarm.io.config import load_rig
 

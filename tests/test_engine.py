@@ -127,3 +127,25 @@ def test_uncompiled_kernel_gives_the_same_run(rig):
 def test_the_dead_time_used_is_recorded(rig):
     r = simulate(rig.replace(controller={"sample_period": 0.002}, sim={"duration": 0.1}, pneumatics={"valve_dead_time": 0.005}))
     assert r.provenance["valve_dead_time_effective_s"] == pytest.approx(0.004)  # 2.5 samples: rounds to 2
+
+
+def test_the_muscle_table_is_cached_on_disk_and_a_bad_cache_is_rebuilt(rig, tmp_path, monkeypatch):
+    from pamarm.sim import setup
+
+    monkeypatch.setenv("PAMARM_CACHE_DIR", str(tmp_path))
+    params = rig.muscle.__class__(**dict(rig.muscle.to_dict(), table_points=321))
+    built = setup._build_muscle_table(params)
+    setup.muscle_table.cache_clear()
+    first = setup.muscle_table(params)
+    (stored,) = (tmp_path / "muscle-tables").glob("*.npz")
+    setup.muscle_table.cache_clear()
+    again = setup.muscle_table(params)  # from the file
+    for table in (first, again):
+        for name in ("area", "resistance", "area_slope", "resistance_slope", "volume"):
+            np.testing.assert_array_equal(getattr(table, name), getattr(built, name))
+        assert (table.eps_min, table.eps_max, table.total_length) == (built.eps_min, built.eps_max, built.total_length)
+    stored.write_bytes(b"not a table")
+    setup.muscle_table.cache_clear()
+    rebuilt = setup.muscle_table(params)
+    np.testing.assert_array_equal(rebuilt.area, built.area)
+    setup.muscle_table.cache_clear()

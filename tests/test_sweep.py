@@ -221,3 +221,27 @@ def test_the_rigs_integrator_runs_every_case(tmp_path, capsys):
     assert rows[0]["status"] == "ok"
     assert rows[0]["difference_area_rad_s"] == ref.metrics["difference_area_rad_s"]
     assert rows[0]["difference_area_rad_s"] != fixed.metrics["difference_area_rad_s"]
+
+
+@pytest.mark.parametrize("changes", [
+    {"task": {"load": 7.0}, "brake": {"coil_time_constant": 0.03}},
+    {"controller": {"law": "skyhook", "skyhook_damping": 2.0}, "muscle": {"n_segments": 4}},
+    {"task": {"load": -1.0}},  # out of range
+    {"controller": {"dissipation_section": 2.0}},  # the rig's cross-check: beyond the span
+    {"controller": {"law": "magic"}},  # not a choice
+    {"muscle": {"eps_min": 0.04, "eps_max": 0.1}, "arm": {"angle_min": 0.5}},  # section and rig cross-checks
+])
+def test_a_case_rig_is_the_replaced_rig_or_the_same_error(rig, changes):
+    from pamarm.params import ParameterError
+    from pamarm.study.sweep import case_rig
+
+    try:
+        expected = rig.replace(**changes)
+    except ParameterError as exc:
+        with pytest.raises(ParameterError) as got:
+            case_rig(rig, changes)
+        assert str(got.value) == str(exc)
+        return
+    got = case_rig(rig, changes)
+    assert got == expected and got.to_dict() == expected.to_dict()
+    assert type(got.muscle.n_segments) is type(expected.muscle.n_segments)

@@ -7,12 +7,17 @@ law), so that the cases of a sweep, which change a few keys each, pay only for w
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
 import math
+import os
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from pamarm._files import atomic_output
 from pamarm._jit import call, is_cached
 from pamarm.control.laws import law_function, law_parameters, yield_map_arrays
 from pamarm.control.pressure import PressureController
@@ -45,9 +50,7 @@ def _check_cache() -> None:
 CURRENT_DRIVER_MAX_STEP = 1e-4
 
 
-@functools.lru_cache(maxsize=32)
-def muscle_table(params: MuscleParams) -> MuscleTable:
-    """The static muscle table for a muscle parameter set (cached: it depends on nothing else)."""
+def _build_muscle_table(params: MuscleParams) -> MuscleTable:
     geometry = MuscleGeometry(
         segment_length=params.segment_length,
         n_segments=params.n_segments,
@@ -58,6 +61,48 @@ def muscle_table(params: MuscleParams) -> MuscleTable:
         profile=params.profile,
     )
     return build_muscle_table(geometry, eps_min=params.eps_min, eps_max=params.eps_max, n=params.table_points)
+
+
+def cache_dir() -> Path:
+    """Where pamarm keeps what it computes once per machine: ``$PAMARM_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/pamarm`` (``~/.cache/pamarm``)."""
+    root = os.environ.get("PAMARM_CACHE_DIR")
+    if root:
+        return Path(root)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pamarm"
+
+
+@functools.lru_cache(maxsize=1)
+def _models_fingerprint() -> str:
+    root = Path(__file__).resolve().parent.parent / "models"
+    h = hashlib.sha256()
+    for path in sorted(root.glob("*.py")):
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=32)
+def muscle_table(params: MuscleParams) -> MuscleTable:
+    """The static muscle table for a muscle parameter set. It depends on nothing else, so it is
+    cached in the process and on disk (:func:`cache_dir`, keyed on the parameters and the source of
+    the models): building it takes a third of a second, about as much as the rest of a process's
+    start. A cache that cannot be read or written is passed over."""
+    key = hashlib.sha256(repr(dataclasses.astuple(params)).encode() + _models_fingerprint().encode()).hexdigest()
+    path = cache_dir() / "muscle-tables" / f"{key[:32]}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as stored:
+            return MuscleTable(**{k: (v.item() if v.ndim == 0 else v) for k, v in stored.items()})
+    except (OSError, ValueError, TypeError, KeyError):
+        pass
+    table = _build_muscle_table(params)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_output(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **{f.name: getattr(table, f.name) for f in dataclasses.fields(table)})
+    except OSError:  # a read-only home: build it in every process
+        pass
+    return table
 
 
 @functools.lru_cache(maxsize=32)

@@ -17,7 +17,9 @@ the worker count, the executor or on interruptions.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -37,6 +39,7 @@ import pamarm
 from pamarm import metrics as M
 from pamarm._files import atomic_output
 from pamarm.params import ParameterError, field_metadata, PamarmError, Rig, coerce_override, rig_from_dict
+from pamarm.params import _validate as validate_fields
 from pamarm.sim import signals as S
 
 MAX_CASES = 10_000_000
@@ -287,11 +290,31 @@ def _changes(keys: Sequence[str], values: Sequence) -> dict:
     return out
 
 
+@functools.lru_cache(maxsize=None)
+def _fields_alone(section_type: type, names: tuple[str, ...]) -> type:
+    """A dataclass of just the fields ``names`` of a parameter section (same metadata), so that
+    the parameter sets' own checks can validate them alone."""
+    fields_ = {f.name: f for f in dataclasses.fields(section_type)}
+    return dataclasses.make_dataclass(f"{section_type.__name__}Fields",
+                                      [(n, fields_[n].type, dataclasses.field(metadata=fields_[n].metadata))
+                                       for n in names], namespace={"SECTION": section_type.SECTION})
+
+
 def case_rig(rig: Rig, changes: dict) -> Rig:
-    """``rig.replace(**changes)``, validating only the changed sections and the rig's cross-checks
-    (the unchanged sections are already valid): a quarter of a case's time otherwise."""
-    sections = {name: dataclasses.replace(getattr(rig, name), **fields_) for name, fields_ in changes.items()}
-    return dataclasses.replace(rig, **sections)
+    """``rig.replace(**changes)``, validating only the changed fields (by the parameter sets' own
+    field checks), the changed sections' and the rig's cross-checks: the unchanged fields are valid
+    already, and checking every field of every changed section again took a third of a case."""
+    new = copy.copy(rig)
+    for name, fields_ in changes.items():
+        values = _fields_alone(type(getattr(rig, name)), tuple(fields_))(**fields_)
+        validate_fields(values)
+        section = copy.copy(getattr(rig, name))
+        for key in fields_:
+            object.__setattr__(section, key, getattr(values, key))
+        section._check()
+        object.__setattr__(new, name, section)
+    new._check()
+    return new
 
 
 def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[str] = (), series_every: int = 10) -> dict:
