@@ -78,3 +78,18 @@ def test_rig_folder_is_reachable_at_the_top_level():
 
     top = pathlib.Path(__file__).resolve().parents[1] / "rigs" / "tomori2013"
     assert (top / "rig.toml").is_file() and (top / "README.md").is_file()
+
+
+def test_help_names_the_units_and_every_registered_law(capsys, monkeypatch):
+    import pytest
+
+    from pamarm.cli import main
+    from pamarm.control.registry import LAWS
+
+    monkeypatch.setenv("COLUMNS", "4000")  # no line wrapping inside a description
+    with pytest.raises(SystemExit):
+        main(["simulate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--theta-alpha DEG" in text and "--target DEG" in text and "--stiffness NM_PER_DEG" in text
+    for name, law in LAWS.items():
+        assert f"{name}: {law.description}" in text

@@ -78,8 +78,8 @@ def test_residual_shrinks_with_the_step_at_the_scheme_order(rig, scheme, order):
 
 # The residual is the scheme's discretisation error. With the first-order scheme it is about dt
 # times the natural frequency: a stiff unloaded arm (0.3 N m/deg, no load: about 40 rad/s) reached 1 %
-# at its 0.2 ms step. The second-order default closes the balance on every random scenario to 0.2 %
-# at its 1 ms step.
+# at its 0.2 ms step. The second-order default closes the balance on random scenarios to about 1e-5 at
+# its 1 ms step (200 of them: at most 1.0e-5); every one must close to 1e-4.
 @settings(max_examples=30, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(
     law=st.sampled_from(["none", "energy"]),
@@ -110,4 +110,4 @@ def test_balance_closes_on_random_scenarios(rig, law, target_deg, stiffness, loa
     _check_signals_are_the_physics(r, case)
     peak = np.max(np.abs(_gained(r)))
     assume(peak > 1e-3)
-    assert np.max(np.abs(r["energy_residual"])) < 0.002 * peak
+    assert np.max(np.abs(r["energy_residual"])) < 1e-4 * peak

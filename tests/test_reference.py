@@ -46,19 +46,24 @@ def test_fixed_step_agrees_with_reference_on_paper_cases(rig, law, alpha):
     fixed = simulate(case)
     ref = simulate_reference(case)
     a = agreement(fixed, ref)
-    assert a["rms_deg"] < 0.05
+    assert a["rms_deg"] < 0.005
     bad = {k: v for k, v in a["metrics"].items() if not _within_one_percent(k, *v)}
     assert not bad, f"metrics differing by more than 1 %: {bad}"
+    # the second-order default meets 1 % on every metric in the strict sense, too
+    strict = {k: v for k, v in a["metrics"].items() if not v[2] <= 0.01}
+    assert not strict, f"metrics differing by more than 1 %: {strict}"
     # the comparison is not vacuous: the runs move, and the brake acts in the energy-law cases
     assert ref.metrics["speed_integral_rad"] > 0.9
     if law == "energy":
         assert ref.metrics["brake_energy_j"] > 0.3
     assert len(ref) == len(fixed) == 1501
-    # at a quarter of the default step, every metric is within 1 % in the strict sense
-    fine = agreement(simulate(case.replace(sim={"dt": 5e-5})), ref)
-    strict = {k: v for k, v in fine["metrics"].items() if not v[2] <= 0.01}
-    assert not strict, f"at dt = 50 us, metrics differing by more than 1 %: {strict}"
+    # a quarter of the default step brings the angle closer still
+    fine = agreement(simulate(case.replace(sim={"dt": 2.5e-4})), ref)
     assert fine["rms_deg"] < 0.5 * a["rms_deg"]
+    # and the first-order scheme at 50 us is within 1 % in the strict sense as well
+    first = agreement(simulate(case.replace(sim={"dt": 5e-5, "scheme": "euler"})), ref)
+    strict = {k: v for k, v in first["metrics"].items() if not v[2] <= 0.01}
+    assert not strict, f"euler at dt = 50 us, metrics differing by more than 1 %: {strict}"
 
 
 def test_agreement_flags_a_different_run(rig):

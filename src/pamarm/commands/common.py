@@ -28,8 +28,8 @@ def add_rig_options(p: argparse.ArgumentParser, *, controller: bool = True) -> N
 
         p.add_argument("--controller", choices=tuple(LAW_NAMES), metavar="NAME",
                        help=f"brake law (default: the rig's): {describe_laws()}")
-        p.add_argument("--theta-alpha", type=_finite, metavar="RAD_PER_DEG", help="dissipation section theta_alpha [deg]")
-    p.add_argument("--target", type=_finite, metavar="RAD_PER_DEG", help="desired angle [deg]")
+        p.add_argument("--theta-alpha", type=_finite, metavar="DEG", help="dissipation section theta_alpha [deg]")
+    p.add_argument("--target", type=_finite, metavar="DEG", help="desired angle [deg]")
     p.add_argument("--stiffness", type=_finite, metavar="NM_PER_DEG", help="joint stiffness [N m/deg]")
     p.add_argument("--load", type=_finite, metavar="N", help="load weight at the tip [N]")
     p.add_argument("--duration", type=_finite, metavar="S", help="simulated time [s]")

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from typing import NamedTuple
+from collections import namedtuple
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -78,19 +78,10 @@ row_energy = _py(T.row_energy)
 brake_law_step = _py(_brake_law_step)
 
 
-class OdeState(NamedTuple):
-    """The ODE's state: the plant's and the work integrals of the muscle, brake and damping torques."""
-
-    theta: float
-    omega: float
-    p_flexor: float
-    p_extensor: float
-    p_valve_flexor: float
-    p_valve_extensor: float
-    yield_torque: float
-    work_muscle: float
-    work_brake: float
-    work_damping: float
+#: The ODE's state: the plant's (but the current driver's, which the reference does not model) and
+#: the work integrals of the muscle, brake and damping torques.
+OdeState = namedtuple("OdeState", tuple(f for f in PlantState._fields if f != "driver")
+                      + ("work_muscle", "work_brake", "work_damping"))
 
 
 Y = {name: i for i, name in enumerate(OdeState._fields)}
@@ -126,8 +117,7 @@ def _sparsity() -> csc_matrix:
 
 def plant_state(y) -> PlantState:
     """The plant's part of the ODE state, as the control tick reads it."""
-    return PlantState(float(y[0]), float(y[1]), float(y[2]), float(y[3]), float(y[4]), float(y[5]), float(y[6]),
-                      DRIVER_AT_REST)
+    return PlantState(*(float(y[Y[f]]) for f in PlantState._fields if f != "driver"), DRIVER_AT_REST)
 
 
 class _Plant:
@@ -306,7 +296,11 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
     law_step = get_law(setup.law).step  # the law itself (here in Python), not its compiled pointer
 
     y = np.zeros(Y_SIZE)
-    y[:7] = initial_state(pp, *setup.p_initial)[:7]
+    start = initial_state(pp, *setup.p_initial)
+    for f in PlantState._fields:
+        if f == "driver":
+            continue
+        y[Y[f]] = getattr(start, f)
     work_stop = 0.0
     energy0 = potential_energy(y[Y["theta"]], pp.gravity_moment)
     plant.enter(plant.classify(y), y[Y["theta"]])
