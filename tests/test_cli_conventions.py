@@ -232,12 +232,17 @@ def test_long_commands_show_one_tqdm_bar_and_quiet_silences_it(argv, desc, tmp_p
 
 def test_a_notice_says_when_the_first_run_compiles(monkeypatch, capsys, rig):
     from pamarm import _progress
+    from pamarm.sim import setup
 
+    # as if numba's disk cache did not hold the kernel (a real first compile is tested through a
+    # terminal in tests/test_bench.py)
+    monkeypatch.setattr(setup, "is_cached", lambda fn: False)
     monkeypatch.setattr(_progress, "_prepared", False)
-    monkeypatch.setattr(_progress, "NOTICE_AFTER_S", 0.0)  # as slow as a compile: the notice must come
+    monkeypatch.setattr(setup, "_cache_checked", False)
     assert main(["simulate", "--duration", "0.05"]) == 0
     assert "compiling the simulation kernel" in capsys.readouterr().err
     monkeypatch.setattr(_progress, "_prepared", False)
+    monkeypatch.setattr(setup, "_cache_checked", False)
     assert main(["simulate", "--duration", "0.05", "--quiet"]) == 0
     assert capsys.readouterr().err == ""
 

@@ -13,9 +13,10 @@ import sys
 
 import pytest
 
-from pamarm.cli import build_parser, error_line, main
+from pamarm.cli import build_parser, main
+from pamarm.errors import error_line
 from pamarm.commands.common import rig_from_args
-from pamarm.explore.settings import ExplorerModel, Settings
+from pamarm.explore.settings import ExplorerModel
 from pamarm.params import field_metadata
 
 DEG = math.pi / 180.0

@@ -13,7 +13,7 @@ from pamarm.cli import main
 from pamarm.io.config import load_rig, rig_from_toml, rig_to_toml
 from pamarm.io.force_map import ForceMapError, read_force_map, write_force_map
 from pamarm.models import mckibben as MK
-from pamarm.models.force_map import build_force_map_table, fit_force_map, force_map_of
+from pamarm.models.force_map import fit_force_map, force_map_of
 from pamarm.models.muscles import mckibben_muscle
 from pamarm.params import ParameterError, rig_from_dict
 

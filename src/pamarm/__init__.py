@@ -9,8 +9,7 @@ The Python API (:mod:`pamarm.api`)::
 Everything else stays importable where it lives (``pamarm.sim.engine``, ``pamarm.study``, ...).
 """
 
-__version__ = "0.1.0"
-
+from pamarm._version import __version__  # noqa: E402
 from pamarm.api import compare, load_rig, reproduce, simulate, sweep, tune  # noqa: E402
 from pamarm.params import PamarmError, ParameterError, Rig  # noqa: E402
 

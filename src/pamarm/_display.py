@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import math
 
-from pamarm.sim import signals as S
+import html
+from typing import Any
 
-DEG = 180.0 / math.pi
+from pamarm.sim import signals as S
+from pamarm.units import DEG_PER_RAD
+
 #: The metrics a summary shows first (the rest follow in :data:`pamarm.metrics.METRIC_KEYS` order).
 HEADLINE = ("overshoot_deg", "speed_integral_rad", "difference_area_rad_s", "settling_time_s", "final_angle_deg",
             "brake_energy_j")
@@ -26,7 +29,6 @@ def result_frame(result):
 
 def result_figure(result, title: str | None = None):
     from pamarm.figures import panels_figure
-    from pamarm.results import detached
 
     rig = result.rig
     section = rig.controller.dissipation_section if result.law != "none" else None
@@ -45,18 +47,37 @@ def result_repr(result) -> str:
     rig = result.rig
     head = ", ".join(f"{k} {_v(m.get(k))}" for k in HEADLINE[:4])
     return (f"SimulationResult({result.law} law, {result.status}: {len(result)} samples over "
-            f"{result.time[-1] if len(result) else 0.0:g} s, target {rig.task.target * DEG:g} deg; {head})")
+            f"{result.time[-1] if len(result) else 0.0:g} s, target {rig.task.target * DEG_PER_RAD:g} deg; {head})")
 
 
 def result_html(result) -> str:
-    from pamarm.results import html_table
-
     m = result.metrics
     keys = [*HEADLINE, *(k for k in m if k not in HEADLINE)]
     rig = result.rig
     rows = [("status", result.status if result.ok else f"{result.status}: {result.message}"), ("law", result.law),
-            ("task", f"target {rig.task.target * DEG:g} deg, stiffness {rig.task.stiffness / DEG:g} N m/deg, "
+            ("task", f"target {rig.task.target * DEG_PER_RAD:g} deg, stiffness {rig.task.stiffness / DEG_PER_RAD:g} N m/deg, "
                      f"load {rig.task.load:g} N"),
             ("samples", f"{len(result)} over {result.time[-1] if len(result) else 0.0:g} s"),
             *((k, m[k]) for k in keys if k in m)]
     return html_table(rows, "pamarm simulation")
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "n/a" if not math.isfinite(v) else f"{v:.4g}"
+    return str(v)
+
+
+def html_table(rows: list[tuple[str, Any]], title: str) -> str:
+    """A small two-column HTML table (a notebook's view of a result)."""
+    body = "".join(f"<tr><th style='text-align:left'>{html.escape(str(k))}</th>"
+                   f"<td style='text-align:left'>{html.escape(_fmt(v))}</td></tr>" for k, v in rows)
+    return f"<div><strong>{html.escape(title)}</strong><table>{body}</table></div>"
+
+
+def detached(fig):
+    """The figure, no longer managed by pyplot (it shows once in a notebook; savefig still works)."""
+    from pamarm.plotting import _plt
+
+    _plt().close(fig)
+    return fig

@@ -36,7 +36,7 @@ import uuid
 from pathlib import Path
 
 from pamarm._text import printable, size_text
-from pamarm.params import PamarmError
+from pamarm.errors import PamarmError
 
 try:
     import fcntl

@@ -16,23 +16,23 @@ from dataclasses import dataclass
 
 from pamarm._text import number_text, printable
 from pamarm.params import SECTIONS, ParameterError, field_metadata
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 
 #: The task options of the command line and the Python API, as rig keys with their typed unit:
 #: name -> (SI key, factor from the typed unit to SI, typed unit).
 ALIASES: dict[str, tuple[str, float, str]] = {
-    "theta_alpha_deg": ("controller.dissipation_section", DEG, "deg"),
-    "target_deg": ("task.target", DEG, "deg"),
-    "stiffness_nm_per_deg": ("task.stiffness", 1.0 / DEG, "N m/deg"),
+    "theta_alpha_deg": ("controller.dissipation_section", RAD_PER_DEG, "deg"),
+    "target_deg": ("task.target", RAD_PER_DEG, "deg"),
+    "stiffness_nm_per_deg": ("task.stiffness", 1.0 / RAD_PER_DEG, "N m/deg"),
     "load_n": ("task.load", 1.0, "N"),
     "duration_s": ("sim.duration", 1.0, "s"),
 }
 
 #: Unit suffixes a ``section.key`` may carry: suffix -> (SI unit of the key, factor to SI, unit).
 SUFFIXES: dict[str, tuple[str, float, str]] = {
-    "nm_per_deg": ("N m/rad", 1.0 / DEG, "N m/deg"),
-    "deg": ("rad", DEG, "deg"),
+    "nm_per_deg": ("N m/rad", 1.0 / RAD_PER_DEG, "N m/deg"),
+    "deg": ("rad", RAD_PER_DEG, "deg"),
     "kpa": ("Pa", 1e3, "kPa"),
     "ms": ("s", 1e-3, "ms"),
 }
@@ -118,9 +118,9 @@ def check_plausible(key: Key, value, label: str) -> None:
     for v in values:
         if isinstance(v, (int, float)) and math.isfinite(v) and abs(v) > PLAUSIBLE_RAD:
             raise ParameterError(
-                f"{label}: {key.key} = {number_text(v)} rad is {number_text(v / DEG)} deg, not a plausible angle; "
+                f"{label}: {key.key} = {number_text(v)} rad is {number_text(v / RAD_PER_DEG)} deg, not a plausible angle; "
                 f"{key.key} is in radians (SI). If you meant {number_text(v)} deg, write {key.key}_deg="
-                f"{number_text(v)} (or {key.key}={v * DEG:.6g})")
+                f"{number_text(v)} (or {key.key}={v * RAD_PER_DEG:.6g})")
 
 
 def to_si(key: Key, value):

@@ -8,11 +8,7 @@ from __future__ import annotations
 
 import re
 import sys
-import threading
 
-#: The compile notice appears when preparing the kernel takes longer than this: loading it from
-#: numba's cache takes 0.3-2 s (the latter on a loaded 2-core machine), compiling it 20-60 s.
-NOTICE_AFTER_S = 3.0
 NOTICE = ("compiling the simulation kernel (once per machine and pamarm version, up to a minute; later runs "
           "load it from the cache)")
 
@@ -108,19 +104,15 @@ class Progress:
 def prepare_kernel(rig, *, quiet: bool = False, say=None) -> None:
     """Run the rig for one control sample, so that the compiled kernel is loaded (or compiled, the
     first time on a machine) before the study starts: forked workers then inherit it, and a
-    compile that takes a while is announced (after :data:`NOTICE_AFTER_S`) instead of looking
-    like a hang. Errors are left to the real run."""
+    compile is announced before it starts (when numba's disk cache does not hold the kernel for
+    this source, :func:`pamarm.sim.setup.compile_notice`) instead of looking like a hang. Errors
+    are left to the real run."""
     global _prepared
     if _prepared or rig.sim.integrator == "reference":
         return
     from pamarm.params import PamarmError
-    from pamarm.sim import engine
+    from pamarm.sim import setup
     from pamarm.sim.engine import simulate
-
-    try:  # the muscle table first (about a second to build): the timer is for the kernel alone
-        engine.muscle_table(rig.muscle)
-    except (PamarmError, AttributeError):
-        pass
 
     def notice():
         if quiet:
@@ -131,13 +123,11 @@ def prepare_kernel(rig, *, quiet: bool = False, say=None) -> None:
             sys.stderr.write(f"pamarm: {NOTICE}\n")
             sys.stderr.flush()
 
-    timer = threading.Timer(NOTICE_AFTER_S, notice)
-    timer.daemon = True
-    timer.start()
+    previous, setup.compile_notice = setup.compile_notice, notice
     try:
         simulate(rig.replace(sim={"duration": rig.controller.sample_period}), throw=False)
         _prepared = True
     except PamarmError:
         pass
     finally:
-        timer.cancel()
+        setup.compile_notice = previous

@@ -42,7 +42,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["load_rig", "simulate", "sweep", "compare", "tune", "reproduce"]
 
-DEG = math.pi / 180.0
+from pamarm.units import RAD_PER_DEG
 RigLike = Union[Rig, str, os.PathLike, None]
 Overrides = Union[Mapping[str, Any], None]
 #: A scenario set: None (the default set), a TOML file of [[scenario]] tables, or scenarios as
@@ -137,11 +137,11 @@ def _task_rig(rig: RigLike, *, law: str | None = None, theta_alpha_deg: float | 
         for k, v in overrides_from_mapping({section: dict(table)}, section).get(section, {}).items():
             changes.setdefault(section, {})[k] = v
     named = {
-        ("task", "target"): (_number("target_deg", target_deg, "deg"), DEG),
-        ("task", "stiffness"): (_number("stiffness_nm_per_deg", stiffness_nm_per_deg, "N m/deg"), 1.0 / DEG),
+        ("task", "target"): (_number("target_deg", target_deg, "deg"), RAD_PER_DEG),
+        ("task", "stiffness"): (_number("stiffness_nm_per_deg", stiffness_nm_per_deg, "N m/deg"), 1.0 / RAD_PER_DEG),
         ("task", "load"): (_number("load_n", load_n, "N"), 1.0),
         ("sim", "duration"): (_number("duration_s", duration_s, "s"), 1.0),
-        ("controller", "dissipation_section"): (_number("theta_alpha_deg", theta_alpha_deg, "deg"), DEG),
+        ("controller", "dissipation_section"): (_number("theta_alpha_deg", theta_alpha_deg, "deg"), RAD_PER_DEG),
     }
     if theta_alpha_deg is not None and theta_alpha_deg <= 0:
         raise ParameterError(f"theta_alpha_deg = {theta_alpha_deg:g}: the dissipation section must be in "
@@ -373,8 +373,8 @@ def _scenarios(scenarios: Scenarios) -> list | None:
             raise ParameterError(f"scenarios[{i}]: expected exactly the keys {', '.join(sorted(keys))}, got "
                                  f"{', '.join(sorted(map(str, s)))}")
         vals = {k: _number(f"scenarios[{i}][{k!r}]", s[k], "") for k in keys - {"name"}}
-        out.append(C.Scenario(str(s["name"]), vals["load_n"], vals["target_deg"] * DEG,
-                              vals["stiffness_nm_per_deg"] / DEG))
+        out.append(C.Scenario(str(s["name"]), vals["load_n"], vals["target_deg"] * RAD_PER_DEG,
+                              vals["stiffness_nm_per_deg"] / RAD_PER_DEG))
     if not out:
         raise ParameterError("scenarios: expected at least one scenario")
     return out
@@ -425,7 +425,7 @@ def compare(rig: RigLike = None, *, laws: Sequence[str] | None = None, scenarios
             if bar is not None:
                 bar.close()
         if folder is not None:
-            from pamarm.io.studies import comparison_document, write_comparison
+            from pamarm.study.writers import comparison_document, write_comparison
 
             write_comparison(folder, r, result, comparison_document(r, result, None), plot=plot)
     return CompareResult(result, r)
@@ -438,7 +438,7 @@ def _folder(out, overwrite: bool, what: str):
         yield None
         return
     from pamarm._files import OutputFolder
-    from pamarm.io.studies import COMPARE_FILES, TUNE_FILES
+    from pamarm.study.writers import COMPARE_FILES, TUNE_FILES
 
     files = {"compare": COMPARE_FILES, "tune": TUNE_FILES}[what]
     p = _out_folder(out)
@@ -505,7 +505,7 @@ def tune(rig: RigLike = None, *, law: str = "energy", param: str | None = None,
             if bar is not None:
                 bar.close()
         if folder is not None:
-            from pamarm.io.studies import tune_document, write_tuning
+            from pamarm.study.writers import tune_document, write_tuning
 
             write_tuning(folder, result, tune_document(result, None), plot=plot)
     return TuneResult(result)

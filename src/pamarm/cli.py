@@ -15,8 +15,8 @@ import importlib
 import os
 import sys
 
-from pamarm import __version__
-from pamarm.params import PamarmError
+from pamarm._version import __version__
+from pamarm.errors import PamarmError, error_line, failure_line  # noqa: F401 (re-exported)
 
 COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator", "muscle",
             "params", "explore")
@@ -69,17 +69,6 @@ class _Stdout:
 
     def __getattr__(self, name):
         return getattr(self._stream, name)
-
-
-def error_line(exc: BaseException) -> str:
-    """The one line (no newline) the CLI prints on stderr for an error pamarm raised on purpose: bad
-    input, an unknown key, an infeasible task. ``pamarm explore`` shows the same line in the page."""
-    return f"pamarm: error: {exc}"
-
-
-def failure_line(exc: BaseException) -> str:
-    """The one line for a simulation that stopped on a non-finite state or a violated bound."""
-    return f"pamarm: simulation failed: {exc}"
 
 
 def build_parser() -> argparse.ArgumentParser:

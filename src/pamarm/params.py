@@ -5,6 +5,10 @@ allowed ``choices`` for a string) and a one-line ``doc``. Values are never defau
 from a rig file (``rigs/<rig>/rig.toml``), so that a missing key is an error rather than a silent
 fallback. Construction validates every field once, with a message naming the key, the value, the
 unit and the allowed range.
+
+The parameter sets sit above the models and controllers (which read them by attribute) and below
+the simulation: ``controller.law`` is validated against the brake-law registry of
+:mod:`pamarm.control.registry`, so a registered law is a valid choice everywhere at once.
 """
 
 from __future__ import annotations
@@ -15,21 +19,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pamarm._text import excerpt, number_text, parse_float, parse_int, printable
+from pamarm.control.registry import LAW_NAMES
+from pamarm.errors import PamarmError, ParameterError  # noqa: F401 (re-exported: pamarm.params.PamarmError)
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 #: At most this many integration steps per control sample (sim.dt >= sample_period / this). Far
 #: beyond any useful resolution (the default is 5), it keeps the step counts of a run within the
 #: integers the compiled kernel counts with: sim.dt = 1e-300 would otherwise pass its range check
 #: and fail inside the kernel.
 MAX_STEPS_PER_SAMPLE = 1_000_000
-
-
-class PamarmError(Exception):
-    """Base of every error pamarm raises on purpose."""
-
-
-class ParameterError(PamarmError, ValueError):
-    """A parameter is missing, unknown, of the wrong type, non-finite or out of its bounds."""
 
 
 def _p(unit: str, lo: float, hi: float, doc: str, *, integer: bool = False, open_lo: bool = False,
@@ -84,7 +82,7 @@ def _check_number(section: str, name: str, value: Any, meta: dict) -> float | in
         in_deg = ""
         if meta["unit"] == "rad":  # angles are typed in degrees on the command line
             left = "(" if meta.get("open_lo") else "["
-            in_deg = f"; in degrees: {value / DEG:.6g} outside {left}{lo / DEG:.6g}, {hi / DEG:.6g}]"
+            in_deg = f"; in degrees: {value / RAD_PER_DEG:.6g} outside {left}{lo / RAD_PER_DEG:.6g}, {hi / RAD_PER_DEG:.6g}]"
         raise ParameterError(f"{key} = {number_text(value)}{unit} is outside the allowed range {_fmt_range(meta)}{in_deg}")
     return value
 
@@ -138,129 +136,9 @@ class _Section:
 MUSCLE_MODELS = ("straight_fibre", "mckibben", "table")
 _SF, _MK, _TB = ("straight_fibre",), ("mckibben",), ("table",)
 
-#: A force map's limits (model ``table``, docs/muscles.md): each pressure curve needs this many
-#: points with positive force, no two neighbours further apart in contraction than the gap, and
-#: every contraction of the table must be covered by at least two pressure curves.
-MAP_MIN_POINTS = 4
-MAP_MAX_GAP = 0.05
-MAP_MIN_CURVES = 2
-#: Contraction over which a pressure curve that ends inside the table fades out of the fit, so
-#: that a(eps) and b(eps) stay continuous where the set of curves changes.
-MAP_TAPER = 0.02
-
-
-@dataclass(frozen=True)
-class ForceMapCurve:
-    """One pressure curve of a force map: gauge ``pressure`` [Pa], the ``contraction`` and
-    ``force`` [N] of its points with positive force (contraction increasing), and ``slack``: the
-    contraction of its first zero-force point beyond them (None if it never goes slack)."""
-
-    pressure: float
-    contraction: tuple[float, ...]
-    force: tuple[float, ...]
-    slack: float | None
-
-    @property
-    def lo(self) -> float:
-        return self.contraction[0]
-
-    @property
-    def hi(self) -> float:
-        return self.contraction[-1]
-
-
-def _lerp(xs, ys, x):
-    for i in range(len(xs) - 1):
-        if xs[i] <= x <= xs[i + 1]:
-            w = (x - xs[i]) / (xs[i + 1] - xs[i])
-            return ys[i] + w * (ys[i + 1] - ys[i])
-    return ys[0] if x <= xs[0] else ys[-1]
-
-
-def force_map_curves(pressure, contraction, force) -> list[ForceMapCurve]:
-    """The pressure curves of a force map given as three equal-length columns (one row a point),
-    sorted by pressure; a :class:`ParameterError` names what makes the map unusable: columns of
-    different lengths, a repeated point, a curve too sparse (fewer than :data:`MAP_MIN_POINTS`
-    points with positive force, or a gap above :data:`MAP_MAX_GAP`), a curve that is slack in the
-    middle, fewer than :data:`MAP_MIN_CURVES` pulling curves, or a force that falls where the
-    pressure rises at the same contraction."""
-    n = len(pressure)
-    if not n == len(contraction) == len(force):
-        raise ParameterError(f"muscle.map_pressure, muscle.map_contraction and muscle.map_force must have equal lengths "
-                             f"(got {n}, {len(contraction)} and {len(force)})")
-    rows: dict[float, list[tuple[float, float]]] = {}
-    for p, e, f in zip(pressure, contraction, force):
-        rows.setdefault(p, []).append((e, f))
-    curves, every = [], []
-    for p in sorted(rows):
-        pts = sorted(rows[p])
-        kpa = f"{p / 1e3:g} kPa"
-        for (e0, _), (e1, _) in zip(pts, pts[1:]):
-            if e1 == e0:
-                raise ParameterError(f"muscle.map_contraction: the curve at {kpa} has two points at contraction {e0:g}")
-        positive = [(e, f) for e, f in pts if f > 0.0]
-        every.append((p, [e for e, _ in pts], [f for _, f in pts]))
-        if not positive:
-            continue  # below the threshold pressure: the muscle is slack everywhere
-        last = positive[-1][0]
-        inner_zero = [e for e, f in pts if f <= 0.0 and e < last]
-        if inner_zero:
-            raise ParameterError(
-                f"muscle.map_force: the curve at {kpa} is zero at contraction {inner_zero[0]:g} but pulls at a larger "
-                f"contraction; a muscle goes slack only at its largest contractions")
-        if len(positive) < MAP_MIN_POINTS:
-            raise ParameterError(
-                f"muscle.map_force: the map is too sparse: the curve at {kpa} has {len(positive)} point(s) with positive "
-                f"force, at least {MAP_MIN_POINTS} are needed for its slope (add points or remove the curve)")
-        for (e0, _), (e1, _) in zip(positive, positive[1:]):
-            if e1 - e0 > MAP_MAX_GAP + 1e-12:
-                raise ParameterError(
-                    f"muscle.map_contraction: the map is too sparse: the curve at {kpa} has no point between contraction "
-                    f"{e0:g} and {e1:g}; allowed gap at most {MAP_MAX_GAP:g}")
-        zeros = [e for e, f in pts if f <= 0.0]
-        curves.append(ForceMapCurve(p, tuple(e for e, _ in positive), tuple(f for _, f in positive),
-                                    zeros[0] if zeros else None))
-    if len(curves) < MAP_MIN_CURVES:
-        raise ParameterError(
-            f"muscle.map_pressure: the map is too sparse: {len(curves)} pressure curve(s) with positive force, at least "
-            f"{MAP_MIN_CURVES} are needed to separate the pressure area from the rubber's resistance")
-    for (p0, e0, f0), (p1, e1, f1) in zip(every, every[1:]):
-        lo, hi = max(e0[0], e1[0]), min(e0[-1], e1[-1])
-        for e in sorted(set(e0) | set(e1)):
-            if lo <= e <= hi:
-                low, high = _lerp(e0, f0, e), _lerp(e1, f1, e)
-                if high < low:
-                    raise ParameterError(
-                        f"muscle.map_force is not monotone in pressure: at contraction {e:g} the force is {low:.4g} N at "
-                        f"{p0 / 1e3:g} kPa but {high:.4g} N at {p1 / 1e3:g} kPa (a higher pressure must pull at least "
-                        f"as hard)")
-    return curves
-
-
-def force_map_coverage(curves: list[ForceMapCurve]) -> tuple[float, float]:
-    """(lo, hi): the contraction range covered by at least :data:`MAP_MIN_CURVES` pulling curves
-    (the second-lowest start and the second-highest end)."""
-    los = sorted(c.lo for c in curves)
-    his = sorted((c.hi for c in curves), reverse=True)
-    return los[MAP_MIN_CURVES - 1], his[MAP_MIN_CURVES - 1]
-
-
-def force_map_weights(curves: list[ForceMapCurve], eps: float, eps_min: float, eps_max: float) -> list[float]:
-    """Weight of each curve in the per-contraction fit at ``eps``: 1 inside its data, fading
-    linearly to 0 over :data:`MAP_TAPER` towards an end that lies inside [eps_min, eps_max], and 0
-    outside its data."""
-    out = []
-    for c in curves:
-        if eps < c.lo or eps > c.hi:
-            out.append(0.0)
-            continue
-        w = 1.0
-        if c.hi < eps_max:
-            w = min(w, (c.hi - eps) / MAP_TAPER)
-        if c.lo > eps_min:
-            w = min(w, (eps - c.lo) / MAP_TAPER)
-        out.append(max(0.0, w))
-    return out
+from pamarm.models.force_map_data import (  # noqa: E402, F401 (re-exported: the map's limits are validated here)
+    MAP_MAX_GAP, MAP_MIN_CURVES, MAP_MIN_POINTS, MAP_TAPER, ForceMapCurve, force_map_coverage, force_map_curves,
+    force_map_weights)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -286,7 +164,7 @@ class MuscleParams(_Section):
     profile: str = _choice(("arc", "sine"), "assumed meridian shape of a bulging segment", models=_SF)
     # mckibben (Chou–Hannaford / Tondu–Lopez) and table
     rest_length: float = _p("m", 0.01, 5.0, "active length at rest (zero contraction), l0", models=_MK + _TB)
-    braid_angle: float = _p("rad", 5.0 * DEG, 50.0 * DEG, "braid angle to the muscle's axis at rest, alpha0", models=_MK)
+    braid_angle: float = _p("rad", 5.0 * RAD_PER_DEG, 50.0 * RAD_PER_DEG, "braid angle to the muscle's axis at rest, alpha0", models=_MK)
     end_factor: float = _p("", 0.5, 3.0, "Tondu-Lopez end-effect factor k in (1 - k eps)^2 (1: Chou-Hannaford)",
                            models=_MK)
     bladder_force: float = _p("N", 0.0, 1e4, "bladder resistance at zero contraction, F_b (threshold pressure F_b/a(0))",
@@ -338,7 +216,7 @@ class MuscleParams(_Section):
             if self.eps_max > limit * (1.0 + 1e-9):
                 raise ParameterError(
                     f"muscle.eps_max = {self.eps_max:g} is beyond the McKibben muscle's maximum contraction "
-                    f"(1 - 1/(sqrt(3) cos alpha0))/k = {limit:.6g} (muscle.braid_angle = {self.braid_angle / DEG:.4g} deg, "
+                    f"(1 - 1/(sqrt(3) cos alpha0))/k = {limit:.6g} (muscle.braid_angle = {self.braid_angle / RAD_PER_DEG:.4g} deg, "
                     f"muscle.end_factor = {self.end_factor:g}); allowed: eps_max <= {limit:.6g}")
         elif self.model == "table":
             curves = force_map_curves(self.map_pressure, self.map_contraction, self.map_force)
@@ -484,8 +362,8 @@ class ControllerParams(_Section):
 
     SECTION = "controller"
     sample_period: float = _p("s", 1e-5, 0.1, "control sample period (sample-and-hold)", open_lo=True)
-    law: str = _choice(("none", "energy", "constant", "onoff", "skyhook", "bangbang", "clipped", "gaussian", "remaining"),
-                       "brake law (model_spec §8, §10)")
+    # the registered brake laws (pamarm.control.registry), a live view: a law registered later is a choice too
+    law: str = _choice(LAW_NAMES, "brake law (model_spec §8, §10)")
     dissipation_section: float = _p("rad", 0.0, math.pi, "dissipation section theta_alpha", open_lo=True)
     denominator: str = _choice(("section", "remaining"), "denominator D of eq (13): theta_alpha, or the remaining angle")
     remaining_floor: float = _p("rad", 1e-6, 1.0, "floor delta of the remaining-angle denominator")
@@ -517,6 +395,11 @@ class TaskParams(_Section):
     initial_pressure: str = _choice(("hold", "zero"), "initial pressures: the controller's set for the initial angle, or zero")
 
 
+#: Fixed-step schemes (``sim.scheme``, docs/performance.md): ``midpoint`` is second order (the default,
+#: at one step per control period), ``euler`` the first-order semi-implicit Euler of earlier versions.
+SCHEMES = ("midpoint", "euler")
+
+
 @dataclass(frozen=True, kw_only=True)
 class SimParams(_Section):
     """Integration settings."""
@@ -525,6 +408,7 @@ class SimParams(_Section):
     dt: float = _p("s", 0.0, 0.01, "integration step", open_lo=True)
     duration: float = _p("s", 0.0, 3600.0, "simulated horizon after the step command", open_lo=True)
     integrator: str = _choice(("fixed", "reference"), "integration path")
+    scheme: str = _choice(SCHEMES, "fixed-step scheme: second-order midpoint (Moreau-Verlet), or the first-order semi-implicit Euler")
     reference_method: str = _choice(("Radau", "LSODA", "BDF"), "solve_ivp method of the reference integrator")
     reference_rtol: float = _p("", 1e-12, 1e-3, "relative tolerance of the reference integrator")
     settle_band: float = _p("rad", 1e-6, 1.0, "half-width of the settling band")
@@ -609,8 +493,8 @@ class Rig:
             v = getattr(t, name)
             if not a.angle_min <= v <= a.angle_max:
                 raise ParameterError(
-                    f"task.{name} = {v / DEG:g} deg is outside the movable range "
-                    f"[{a.angle_min / DEG:g}, {a.angle_max / DEG:g}] deg"
+                    f"task.{name} = {v / RAD_PER_DEG:g} deg is outside the movable range "
+                    f"[{a.angle_min / RAD_PER_DEG:g}, {a.angle_max / RAD_PER_DEG:g}] deg"
                 )
         if self.safety.max_brake_command > self.brake.max_voltage + 1e-12:
             raise ParameterError(
@@ -619,7 +503,7 @@ class Rig:
             )
         if t.target <= t.initial_angle:
             raise ParameterError(
-                f"task.target = {t.target / DEG:g} deg must be above task.initial_angle = {t.initial_angle / DEG:g} deg: "
+                f"task.target = {t.target / RAD_PER_DEG:g} deg must be above task.initial_angle = {t.initial_angle / RAD_PER_DEG:g} deg: "
                 f"the task is an upward step (the paper's lift), and the brake laws' sections assume it"
             )
         periods = s.duration / c.sample_period
@@ -630,8 +514,8 @@ class Rig:
             )
         if c.dissipation_section > t.target - t.initial_angle + 1e-12:
             raise ParameterError(
-                f"controller.dissipation_section = {c.dissipation_section / DEG:g} deg is outside the allowed range "
-                f"(0, theta_d - theta_0 = {(t.target - t.initial_angle) / DEG:g}] deg"
+                f"controller.dissipation_section = {c.dissipation_section / RAD_PER_DEG:g} deg is outside the allowed range "
+                f"(0, theta_d - theta_0 = {(t.target - t.initial_angle) / RAD_PER_DEG:g}] deg"
             )
 
     # convenience -----------------------------------------------------------------------------

@@ -8,37 +8,15 @@ Figures are returned detached from pyplot (they display once in a notebook, and 
 
 from __future__ import annotations
 
-import html
-import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from pamarm._display import detached, html_table
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas
     from matplotlib.figure import Figure
 
-DEG = math.pi / 180.0
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        return "n/a" if not math.isfinite(v) else f"{v:.4g}"
-    return str(v)
-
-
-def html_table(rows: list[tuple[str, Any]], title: str) -> str:
-    """A small two-column HTML table (a notebook's view of a result)."""
-    body = "".join(f"<tr><th style='text-align:left'>{html.escape(str(k))}</th>"
-                   f"<td style='text-align:left'>{html.escape(_fmt(v))}</td></tr>" for k, v in rows)
-    return f"<div><strong>{html.escape(title)}</strong><table>{body}</table></div>"
-
-
-def detached(fig):
-    """The figure, no longer managed by pyplot (it shows once in a notebook; savefig still works)."""
-    from pamarm.plotting import _plt
-
-    _plt().close(fig)
-    return fig
 
 
 def _pandas():
@@ -236,7 +214,7 @@ class TuneResult:
     def to_pandas(self) -> "pandas.DataFrame":
         """The landscape: one row per grid value (column named with its unit), the set objective and
         each scenario's objective (``landscape.csv``)."""
-        from pamarm.io.studies import landscape_table
+        from pamarm.study.writers import landscape_table
 
         header, rows = landscape_table(self.raw)
         return _pandas().DataFrame(rows, columns=header)

@@ -8,8 +8,8 @@ import math
 from pamarm._text import excerpt, parse_float, parse_int
 from pamarm.io.config import load_rig, parse_overrides
 from pamarm.params import ParameterError, Rig
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 
 
 def _finite(text: str) -> float:
@@ -161,7 +161,7 @@ def rig_changes(args) -> dict[str, dict]:
         ("controller", "dissipation_section"): getattr(args, "theta_alpha", None),
         ("controller", "law"): controller if isinstance(controller, str) else None,
     }
-    scale = {("task", "target"): DEG, ("task", "stiffness"): 1.0 / DEG, ("controller", "dissipation_section"): DEG}
+    scale = {("task", "target"): RAD_PER_DEG, ("task", "stiffness"): 1.0 / RAD_PER_DEG, ("controller", "dissipation_section"): RAD_PER_DEG}
     for (section, key), value in named.items():
         if value is not None:
             changes.setdefault(section, {})[key] = value * scale.get((section, key), 1.0) if not isinstance(value, str) else value

@@ -8,7 +8,7 @@ import sys
 from pamarm.commands.common import (add_cost_option, add_output_options, add_parallel_options, add_report_options,
                                    add_rig_options, command_line, laws_from_args, prepare, progress_for,
                                    rig_from_args)
-from pamarm.io.studies import COMPARE_FILES as FILES
+from pamarm.study.writers import COMPARE_FILES as FILES
 
 
 def add_parser(sub) -> None:
@@ -37,12 +37,12 @@ def run(args) -> int:
 
     from pamarm import cost
     from pamarm._files import OutputFolder
-    from pamarm.study import compare as C
+    from pamarm.study.scenarios import load_scenarios
 
     laws = laws_from_args(args)
     args.controller = None  # the laws are the study's, not the rig's
     rig = rig_from_args(args)
-    scenarios = C.load_scenarios(args.scenarios) if args.scenarios else None
+    scenarios = load_scenarios(args.scenarios) if args.scenarios else None
     cost.check_rig(rig, allow_large=args.allow_large, what="each run of the comparison")
     command = command_line()
     # the folder is locked and checked before the study, and its files are replaced together at the end
@@ -52,8 +52,9 @@ def run(args) -> int:
 
 
 def _run(args, rig, laws, scenarios, command, out) -> int:
-    from pamarm.io.studies import comparison_document, write_comparison
     from pamarm.study import compare as C
+    from pamarm.study.tables import markdown_table
+    from pamarm.study.writers import comparison_document, write_comparison
 
     progress = progress_for(args, "compare")
     prepare(args, rig, progress)
@@ -66,5 +67,5 @@ def _run(args, rig, laws, scenarios, command, out) -> int:
     if args.json:
         sys.stdout.write(json.dumps(document) + "\n")
     else:
-        sys.stdout.write(C.markdown_table(result) + "\n" + "\n".join(document["findings"]) + "\n")
+        sys.stdout.write(markdown_table(result) + "\n" + "\n".join(document["findings"]) + "\n")
     return 0

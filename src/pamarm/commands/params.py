@@ -5,14 +5,13 @@ from __future__ import annotations
 import dataclasses
 import fnmatch
 import json
-import math
 import re
 import sys
 from pathlib import Path
 
 from pamarm.commands.common import add_report_options, add_rig_file_option
 
-DEG = 180.0 / math.pi
+from pamarm.units import DEG_PER_RAD
 #: A parameter row of a rig README: | `key` | value | unit | allowed | source | note |
 _ROW = re.compile(r"^\|\s*`(?P<key>[a-z_]+\.[a-z_0-9]+)`\s*\|(?P<value>[^|]*)\|(?P<unit>[^|]*)\|(?P<allowed>[^|]*)\|"
                   r"(?P<source>[^|]*)\|(?P<note>.*)\|\s*$")
@@ -60,7 +59,7 @@ def rows(rig, origin: dict[str, dict[str, str]]) -> list[dict]:
                    "allowed": ", ".join(m["choices"]) if "choices" in m else _fmt_range(m),
                    "value": value, "source": origin.get(key, {}).get("source", ""), "doc": m.get("doc", "")}
             if m.get("unit") == "rad" and isinstance(value, (int, float)):
-                row["value_deg"] = value * DEG
+                row["value_deg"] = value * DEG_PER_RAD
             out.append(row)
     return out
 

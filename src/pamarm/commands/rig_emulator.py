@@ -72,11 +72,11 @@ def run(args) -> int:
     port = os.ttyname(slave)
     import json
 
+    link = FdLink(master)
+    plant = RealtimePlant(rig, link, fault=fault, lockstep=args.lockstep)  # compiles the stepping: then announce
     sys.stdout.write((json.dumps({"port": port}) if args.json else port) + "\n")
     sys.stdout.flush()
     ended = []
-    link = FdLink(master)
-    plant = RealtimePlant(rig, link, fault=fault, lockstep=args.lockstep)
     try:
         for i in range(args.connections):
             why = plant.serve(hello_timeout=args.wait, pre_step=args.settle)

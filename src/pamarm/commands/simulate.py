@@ -23,7 +23,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from pamarm import cost
-    from pamarm.cli import failure_line
+    from pamarm.errors import failure_line
     from pamarm._files import check_free_space
     from pamarm.io.output import result_folder, summary, write_result_files
     from pamarm.sim.engine import SimulationError, simulate
@@ -45,7 +45,12 @@ def run(args) -> int:
             sys.stderr.write(failure_line(exc) + "\n")
             code = 1
         if out is not None:
-            write_result_files(result, out, command=command, plot=not args.no_plot)
+            png = None
+            if not args.no_plot:
+                from pamarm.plotting import response_png
+
+                png = response_png(result)
+            write_result_files(result, out, command=command, figure_png=png)
     s = summary(result, command)
     if args.json:
         sys.stdout.write(json.dumps(s) + "\n")

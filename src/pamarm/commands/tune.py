@@ -7,7 +7,7 @@ import sys
 
 from pamarm.commands.common import (add_cost_option, add_output_options, add_parallel_options, add_report_options,
                                    add_rig_options, command_line, integer, prepare, progress_for, rig_from_args)
-from pamarm.io.studies import TUNE_FILES as FILES
+from pamarm.study.writers import TUNE_FILES as FILES
 
 
 def _weights(text: str):
@@ -86,7 +86,7 @@ def run(args) -> int:
     from pamarm._files import OutputFolder
     from pamarm.api import tune_parameter
     from pamarm.params import ParameterError
-    from pamarm.study import compare as C
+    from pamarm.study.scenarios import default_scenarios, load_scenarios
 
     law = args.controller
     args.controller = None  # the law tuned is the study's; the rig's own law is left alone
@@ -94,9 +94,9 @@ def run(args) -> int:
     if args.paper and args.scenarios:
         raise ParameterError("--paper and --scenarios exclude each other")
     if args.paper:
-        scenarios = C.default_scenarios(rig)[:1]
+        scenarios = default_scenarios(rig)[:1]
     elif args.scenarios:
-        scenarios = C.load_scenarios(args.scenarios)
+        scenarios = load_scenarios(args.scenarios)
     else:
         scenarios = None
     name, bounds = parse_param(args.param)
@@ -110,7 +110,7 @@ def run(args) -> int:
 
 
 def _run(args, rig, law, key, scenarios, lower, upper, command, out) -> int:
-    from pamarm.io.studies import tune_document, write_tuning
+    from pamarm.study.writers import tune_document, write_tuning
     from pamarm.study import tune as T
 
     progress = progress_for(args, "tune")

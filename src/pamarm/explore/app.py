@@ -23,7 +23,7 @@ import panel as pn
 from bokeh.layouts import gridplot
 from bokeh.models import ColumnDataSource, CustomJS, Div, HoverTool, LinearAxis, Range1d, Span
 
-from pamarm.cli import error_line, failure_line
+from pamarm.errors import error_line, failure_line
 from pamarm.explore.settings import Control, ExplorerModel, Settings
 from pamarm.io.config import rig_to_toml
 from pamarm.io.output import summary, timeseries_csv
@@ -31,7 +31,7 @@ from pamarm.params import PamarmError
 from pamarm.sim.engine import SimulationError, simulate
 from pamarm.study.section import PAPER_SWEEP_DEG, run_sweep
 
-RAD_TO_DEG = 180.0 / math.pi
+from pamarm.units import DEG_PER_RAD
 
 #: The metrics table: (key of ``pamarm simulate --json``, label, unit, decimals shown).
 METRIC_ROWS = (
@@ -151,7 +151,7 @@ def _run_columns(result) -> dict[str, np.ndarray]:
     to send, and far below what a plot can show (the metrics table carries the full values)."""
     cols = {
         "time": result["time"],
-        "theta_deg": result["theta"] * RAD_TO_DEG,
+        "theta_deg": result["theta"] * DEG_PER_RAD,
         "brake_cmd_v": result["brake_cmd"],
         "brake_torque_cmd_nm": result["brake_torque_cmd"],
         "brake_torque_nm": result["tau_brake"],
@@ -423,10 +423,10 @@ class Explorer:
         return "theta_alpha" in {c.name for c in self.model.free[law]}
 
     def _draw_target(self, rig, law: str) -> None:
-        target, end = rig.task.target * RAD_TO_DEG, rig.sim.duration
+        target, end = rig.task.target * DEG_PER_RAD, rig.sim.duration
         _set_data(self.target_line, {"time": [0.0, end], "theta_deg": [target, target]})
         if self._uses_section(law):
-            bottom = target - rig.controller.dissipation_section * RAD_TO_DEG
+            bottom = target - rig.controller.dissipation_section * DEG_PER_RAD
             _set_data(self.marks, {"left": [0.0], "right": [end], "bottom": [bottom], "top": [target]})
         else:
             _set_data(self.marks, {"left": [], "right": [], "bottom": [], "top": []})
@@ -436,7 +436,7 @@ class Explorer:
         pin = self.pinned[2] if self.pinned is not None else None
         head = "<tr><th>metric</th><th>unit</th><th>current</th>"
         if pin is not None:
-            head += f"<th class='pinned'>pinned</th><th>change</th>"
+            head += "<th class='pinned'>pinned</th><th>change</th>"
         rows = [head + "</tr>"]
         for key, label, unit, dec in METRIC_ROWS:
             value = cur[key] if cur else None
@@ -496,7 +496,7 @@ class Explorer:
         self.pinned = (label, self.result, summary(self.result))
         with pn.io.hold():
             self.pinned_source.data = _run_columns(self.result)
-            target = self.rig.task.target * RAD_TO_DEG
+            target = self.rig.task.target * DEG_PER_RAD
             self.pinned_target_line.data = {"time": [0.0, self.rig.sim.duration], "theta_deg": [target, target]}
             self._fit_ranges()
             self.unpin.disabled = False
@@ -599,7 +599,7 @@ class Explorer:
         uses_section = self.rig is not None and self._uses_section(self.settings.law)
         self.sweep_marker.visible = uses_section
         if uses_section:
-            self.sweep_marker.location = self.rig.controller.dissipation_section * RAD_TO_DEG
+            self.sweep_marker.location = self.rig.controller.dissipation_section * DEG_PER_RAD
 
     # layout ------------------------------------------------------------------------------------
     def view(self):

@@ -17,14 +17,9 @@ from dataclasses import dataclass, field
 from decimal import Decimal
 
 from pamarm.commands.common import rig_changes
-from pamarm.control.laws import LAW_DESCRIPTIONS, LAW_IDS
+from pamarm._laws import free_parameters, law_description, law_names, uses_section
 from pamarm.params import Rig, field_metadata
-from pamarm.study.compare import FREE_PARAMETERS
-
-DEG = math.pi / 180.0
-
-#: Laws whose brake acts inside the dissipation section theta_d - theta_alpha <= theta (they latch there).
-SECTION_LAWS = ("energy", "remaining", "onoff", "gaussian")
+from pamarm.units import RAD_PER_DEG
 
 
 @dataclass(frozen=True)
@@ -122,11 +117,11 @@ def free_parameter_controls(rig: Rig, law: str) -> tuple[Control, ...]:
     """The controls of a brake law's free parameters: theta_alpha for the laws that act inside the
     dissipation section, then the law's own (those ``pamarm tune`` tunes)."""
     out = []
-    span = (rig.task.target - rig.task.initial_angle) / DEG
-    if law in SECTION_LAWS or (law == "constant" and rig.controller.constant_window == "section"):
+    span = (rig.task.target - rig.task.initial_angle) / RAD_PER_DEG
+    if uses_section(law, rig):
         out.append(_control(rig, "theta_alpha", "controller.dissipation_section", "θα dissipation section", "deg",
-                            1 / DEG, soft=(0.5, max(span, 1.0)), option="theta_alpha"))
-    for fp in FREE_PARAMETERS.get(law, ()):
+                            1 / RAD_PER_DEG, soft=(0.5, max(span, 1.0)), option="theta_alpha"))
+    for fp in free_parameters(law):
         if fp.key == "dissipation_section":
             continue
         key = f"controller.{fp.key}"
@@ -141,10 +136,10 @@ def free_parameter_controls(rig: Rig, law: str) -> tuple[Control, ...]:
 def task_controls(rig: Rig) -> tuple[Control, ...]:
     a, t = rig.arm, rig.task
     return (
-        _control(rig, "target", "task.target", "θd target angle", "deg", 1 / DEG,
-                 soft=(max(a.angle_min, t.initial_angle) / DEG, a.angle_max / DEG), option="target"),
-        _control(rig, "stiffness", "task.stiffness", "S_d joint stiffness", "N m/deg", DEG,
-                 soft=_around(t.stiffness * DEG, 0.1, 5.0, (0.01, 1.0)), option="stiffness"),
+        _control(rig, "target", "task.target", "θd target angle", "deg", 1 / RAD_PER_DEG,
+                 soft=(max(a.angle_min, t.initial_angle) / RAD_PER_DEG, a.angle_max / RAD_PER_DEG), option="target"),
+        _control(rig, "stiffness", "task.stiffness", "S_d joint stiffness", "N m/deg", RAD_PER_DEG,
+                 soft=_around(t.stiffness * RAD_PER_DEG, 0.1, 5.0, (0.01, 1.0)), option="stiffness"),
         _control(rig, "load", "task.load", "load at the tip", "N", 1.0,
                  soft=(0.0, max(2.0 * t.load, 1.0)), option="load"),
     )
@@ -182,8 +177,8 @@ class ExplorerModel:
     def __init__(self, rig: Rig, rig_path: str | None = None):
         self.rig = rig
         self.rig_path = rig_path
-        self.laws = tuple(LAW_IDS)
-        self.law_descriptions = dict(LAW_DESCRIPTIONS)
+        self.laws = law_names()
+        self.law_descriptions = {law: law_description(law) for law in self.laws}
         self.free = {law: free_parameter_controls(rig, law) for law in self.laws}
         self.task = task_controls(rig)
         self.calibrated = calibrated_controls(rig)

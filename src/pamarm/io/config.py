@@ -11,6 +11,7 @@ import tomli_w
 
 from pamarm._files import RIG_FILE_LIMIT, read_text_file
 from pamarm._text import printable
+from pamarm.units import DEG_PER_RAD
 from pamarm.params import SECTIONS, ParameterError, PamarmError, Rig, coerce_override, rig_from_dict
 
 BUILTIN_RIG = "tomori2013"
@@ -177,7 +178,6 @@ def rig_to_toml(rig: Rig) -> str:
     """The full resolved parameters as TOML, loadable again with :func:`load_rig`, with each key's
     unit and meaning as a comment (angles also in degrees), as in the shipped rig files."""
     import dataclasses
-    import math
 
     data = rig.to_dict()
     lines = ["# A pamarm rig: every parameter in SI units (angles in rad). `pamarm params` lists each one's",
@@ -194,7 +194,7 @@ def rig_to_toml(rig: Rig) -> str:
             unit = m.get("unit", "")
             note = unit
             if unit == "rad" and isinstance(value, (int, float)) and not isinstance(value, bool):
-                note = f"rad = {value * 180.0 / math.pi:.6g} deg"
+                note = f"rad = {value * DEG_PER_RAD:.6g} deg"
             comment = f"{note}: {m['doc']}" if note else m["doc"]
             lines.append(f"{text.ljust(width)}  # {comment}" if len(text) <= 48 else f"{text}  # {comment}")
     return "\n".join(lines) + "\n"

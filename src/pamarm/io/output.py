@@ -12,7 +12,6 @@ import numpy as np
 
 from pamarm._files import OutputError, OutputFolder, atomic_output  # noqa: F401 (OutputError: re-exported)
 from pamarm.io.config import rig_hash, rig_to_toml
-from pamarm.params import PamarmError
 from pamarm.sim import signals as S
 
 
@@ -103,25 +102,25 @@ def result_folder(out_dir: str | Path, command: list[str] | None = None, *, over
                         overwrite_label=overwrite_label)
 
 
-def write_result_files(result, folder: OutputFolder, *, command: list[str] | None = None, plot: bool = True) -> None:
-    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and ``response.png`` into an open
-    :class:`OutputFolder` (they replace the folder's files together when it closes)."""
+def write_result_files(result, folder: OutputFolder, *, command: list[str] | None = None,
+                       figure_png: bytes | None = None) -> None:
+    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and, if given, the PNG bytes of
+    its figure as ``response.png`` into an open :class:`OutputFolder` (they replace the folder's
+    files together when it closes; the figure is drawn by the caller: :func:`pamarm.plotting.response_png`)."""
     with open(folder.file("timeseries.csv"), "w", encoding="utf-8", newline="\n") as fh:
         write_timeseries_csv(result.data, fh)
     folder.file("metrics.json").write_text(json.dumps(summary(result, command), indent=2) + "\n", encoding="utf-8")
     folder.file("config.toml").write_text(rig_to_toml(result.rig), encoding="utf-8")
-    if plot:
-        from pamarm.plotting import response_figure, save_figure
-
-        save_figure(response_figure(result), folder.file("response.png"))
+    if figure_png is not None:
+        folder.file("response.png").write_bytes(figure_png)
 
 
-def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, plot: bool = True,
+def write_result(result, out_dir: str | Path, *, command: list[str] | None = None, figure_png: bytes | None = None,
                  overwrite: bool = False) -> Path:
-    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and ``response.png`` into
-    ``out_dir``, as a whole: the folder holds either its previous set or this one (an earlier
+    """Write ``timeseries.csv``, ``metrics.json``, ``config.toml`` and, if given, ``response.png``
+    into ``out_dir``, as a whole: the folder holds either its previous set or this one (an earlier
     output there is replaced only with ``overwrite``)."""
     with result_folder(out_dir, command, overwrite=overwrite, label=f"out_dir = {str(out_dir)!r}",
                        overwrite_label="overwrite=True") as folder:
-        write_result_files(result, folder, command=command, plot=plot)
+        write_result_files(result, folder, command=command, figure_png=figure_png)
     return Path(out_dir)

@@ -1,7 +1,7 @@
 """A muscle given by a measured or digitised force map (model ``table``, docs/muscles.md).
 
 The map is a set of points (gauge pressure P_i, contraction ε, force F) grouped into one curve
-per pressure (:func:`pamarm.params.force_map_curves` validates it). The simulation needs the
+per pressure (:func:`pamarm.models.force_map_data.force_map_curves` validates it). The simulation needs the
 muscle in the form every model shares, F = max(0, a(ε) P − b(ε)) with a = dV/dx, so:
 
 1. each curve's points with positive force are interpolated in ε by a shape-preserving piecewise
@@ -9,7 +9,7 @@ muscle in the form every model shares, F = max(0, a(ε) P − b(ε)) with a = dV
    falls monotonically with contraction has a stiffness of one sign everywhere;
 2. at every contraction of the uniform table, a(ε) and b(ε) are the weighted least-squares fit of
    F_i(ε) ≈ a P_i − b over the curves that cover ε (a curve ending inside the table fades out over
-   :data:`pamarm.params.MAP_TAPER`, so a and b stay continuous); a map whose curves are not affine
+   :data:`pamarm.models.force_map_data.MAP_TAPER`, so a and b stay continuous); a map whose curves are not affine
    in pressure is fitted as well as an affine law can, and the largest misfit to the map's points
    is reported (``MuscleTable.fit_residual``) and bounded by ``muscle.map_tolerance``;
 3. Ka = −da/dx and kb = −db/dx are second-order differences of a and b on the table's grid;
@@ -25,7 +25,8 @@ import math
 import numpy as np
 
 from pamarm.models.muscle import MuscleTable
-from pamarm.params import ParameterError, force_map_curves, force_map_weights
+from pamarm.errors import ParameterError
+from pamarm.models.force_map_data import force_map_curves, force_map_weights
 
 
 def _pchip(x, y):

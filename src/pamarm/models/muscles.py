@@ -13,12 +13,16 @@ pneumatics and the brake laws use.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from pamarm.models.force_map import build_force_map_table
 from pamarm.models.mckibben import McKibbenMuscle, build_mckibben_table
 from pamarm.models.muscle import MuscleGeometry, MuscleTable, build_muscle_table
-from pamarm.params import MuscleParams
+
+if TYPE_CHECKING:  # the parameter set is read by attribute: the models sit below it
+    from pamarm.params import MuscleParams
 
 
 def mckibben_muscle(params: MuscleParams) -> McKibbenMuscle:

@@ -11,13 +11,19 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas
     from matplotlib.figure import Figure
 
+from pamarm._version import __version__
+from pamarm.errors import PamarmError
+from pamarm.metrics import METRIC_KEYS
+from pamarm.sim import signals as S
+from pamarm.sim.status import Status
+
 
 @dataclass(frozen=True, eq=False, repr=False)
 class SimulationResult:
     """A run: ``data`` is (samples × signals), time-major; ``result["theta"]`` is one signal (SI).
 
     ``status`` is ``"ok"`` or the name of what stopped the run (``message`` says it in words);
-    ``metrics`` maps `pamarm.metrics.METRIC_KEYS` to floats (NaN when undefined, e.g. a run
+    ``metrics`` maps :data:`pamarm.metrics.METRIC_KEYS` to floats (NaN when undefined, e.g. a run
     that never settles); ``rig`` is the full parameter set that produced it, so it can be rerun.
     """
 
@@ -73,3 +79,41 @@ class SimulationResult:
         from pamarm._display import result_html
 
         return result_html(self)
+
+
+class SimulationError(PamarmError, RuntimeError):
+    """A run stopped on a non-finite state or a violated bound (``.result`` holds what was computed)."""
+
+    def __init__(self, message: str, result: SimulationResult):
+        super().__init__(message)
+        self.result = result
+
+
+def finish_run(rig, setup, status: int, data: np.ndarray, metrics, *, stats: dict, provenance: dict | None = None,
+               message: str | None = None, throw: bool = True) -> SimulationResult:
+    """The :class:`SimulationResult` of a run of either integrator (``setup``: its
+    :class:`~pamarm.sim.setup.Setup`; ``metrics``: a :class:`~pamarm.metrics.Metrics`); raises
+    :class:`SimulationError` for a failed run when ``throw``."""
+    rows = data.shape[0]
+    st = Status(status)
+    result = SimulationResult(
+        data=data,
+        names=S.NAMES,
+        units=S.UNITS,
+        status=st.name.lower(),
+        message=message or st.message,
+        metrics={k: float(v) for k, v in zip(METRIC_KEYS, metrics)},
+        rig=rig,
+        law=setup.law,
+        stats=stats,
+        provenance={"package": "pamarm", "version": __version__, "law": setup.law,
+                    "scheme": rig.sim.scheme if rig.sim.integrator == "fixed" else None,
+                    "pressures_initial_pa": list(setup.p_initial), "pressures_target_pa": list(setup.p_target),
+                    # the valve dead time acts in whole control samples: what the run used
+                    "valve_dead_time_effective_s": setup.delay_periods * rig.controller.sample_period,
+                    **(provenance or {})},
+    )
+    if st is not Status.OK and throw:
+        raise SimulationError(f"simulation stopped at t = {data[-1, S.INDEX['time']] if rows else 0.0:.4f} s: "
+                              f"{result.message}", result)
+    return result

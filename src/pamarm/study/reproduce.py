@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import pamarm
+from pamarm._version import __version__
 from pamarm.figures import fig8_angle_cases, fig9_sweep, fig10_comparison, fig11_energy, figure_png
 from pamarm.io.config import rig_hash, rig_to_toml
 from pamarm._files import OutputFolder
@@ -26,8 +26,8 @@ from pamarm.study.selection import Weights, select_from_sweep
 from pamarm.study.sensitivity import (DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, quantity_label,
                                      run_sensitivity, study_quantities)
 from pamarm.study.section import PAPER_CASES_DEG, PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, case_rig, run_sweep, sweep_csv
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 FILES = ("fig8.png", "fig9.png", "fig10.png", "fig11.png", "sweep.csv", "sensitivity.csv", "report.md",
          "report.html", "config.toml")
 
@@ -128,7 +128,7 @@ def _reproduce(rig: Rig, folder: OutputFolder, *, weights, measured, sensitivity
 
     say("figures: fig8-fig11")
     t = rig.task
-    conditions = (f"theta_d = {t.target / DEG:g} deg, stiffness {t.stiffness * DEG:g} N m/deg, "
+    conditions = (f"theta_d = {t.target / RAD_PER_DEG:g} deg, stiffness {t.stiffness * RAD_PER_DEG:g} N m/deg, "
                   f"load {t.load:g} N")
     fig8_runs = {a: runs[a] for a in sorted(runs) if a in keep}
     figures = {
@@ -160,7 +160,7 @@ def _reproduce(rig: Rig, folder: OutputFolder, *, weights, measured, sensitivity
     inputs = ReportInputs(
         rig=rig, rig_source=rig_source, rig_sha256=rig_hash(rig), sweep=sweep, selection=selection, claims=claims,
         variants=found, figures=figures, measured=measured, measured_metrics=mm,
-        command=command or ["pamarm", "reproduce"], version=pamarm.__version__,
+        command=command or ["pamarm", "reproduce"], version=__version__,
         generated_utc=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
         seconds=_time.perf_counter() - start, choice_deg=choice, baseline_quantities=baseline_q,
         sensitivity_summary=sensitivity_summary(found, choice),

@@ -17,7 +17,9 @@ the worker count, the executor or on interruptions.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -34,12 +36,13 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-import pamarm
+from pamarm._version import __version__
 from pamarm import metrics as M
 from pamarm._files import FolderLock, TEXT_FILE_LIMIT, atomic_output, read_user_bytes, remove_stale_temporaries
 from pamarm._text import excerpt, number_text, parse_float, parse_int, printable
 from pamarm.params import (MAX_STEPS_PER_SAMPLE, ParameterError, field_metadata, PamarmError, Rig, coerce_override,
                            rig_from_dict)
+from pamarm.params import _validate as validate_fields
 from pamarm.sim import signals as S
 
 MAX_CASES = 10_000_000
@@ -272,7 +275,7 @@ class SweepSpec:
         from pamarm.io.config import rig_to_toml
 
         described = {
-            "pamarm_version": pamarm.__version__,
+            "pamarm_version": __version__,
             "table_revision": TABLE_REVISION,
             "rig_sha256": hashlib.sha256(rig_to_toml(self.rig).encode()).hexdigest(),
             "keys": list(self.keys),
@@ -353,16 +356,36 @@ def _changes(keys: Sequence[str], values: Sequence) -> dict:
     return out
 
 
+@functools.lru_cache(maxsize=None)
+def _fields_alone(section_type: type, names: tuple[str, ...]) -> type:
+    """A dataclass of just the fields ``names`` of a parameter section (same metadata), so that
+    the parameter sets' own checks can validate them alone."""
+    fields_ = {f.name: f for f in dataclasses.fields(section_type)}
+    return dataclasses.make_dataclass(f"{section_type.__name__}Fields",
+                                      [(n, fields_[n].type, dataclasses.field(metadata=fields_[n].metadata))
+                                       for n in names], namespace={"SECTION": section_type.SECTION})
+
+
 def case_rig(rig: Rig, changes: dict) -> Rig:
-    """``rig.replace(**changes)``, validating only the changed sections and the rig's cross-checks
-    (the unchanged sections are already valid): a quarter of a case's time otherwise."""
-    sections = {name: dataclasses.replace(getattr(rig, name), **fields_) for name, fields_ in changes.items()}
-    return dataclasses.replace(rig, **sections)
+    """``rig.replace(**changes)``, validating only the changed fields (by the parameter sets' own
+    field checks), the changed sections' and the rig's cross-checks: the unchanged fields are valid
+    already, and checking every field of every changed section again took a third of a case."""
+    new = copy.copy(rig)
+    for name, fields_ in changes.items():
+        values = _fields_alone(type(getattr(rig, name)), tuple(fields_))(**fields_)
+        validate_fields(values)
+        section = copy.copy(getattr(rig, name))
+        for key in fields_:
+            object.__setattr__(section, key, getattr(values, key))
+        section._check()
+        object.__setattr__(new, name, section)
+    new._check()
+    return new
 
 
 def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[str] = (), series_every: int = 10) -> dict:
     """One case: metrics, status and message (never raises for a bad case)."""
-    from pamarm.sim.engine import Status, result_metrics, run_data
+    from pamarm.sim.engine import Status, run
 
     row: dict[str, Any] = {k: math.nan for k in M.METRIC_KEYS}
     row.update(status="ok", message="", steps=0)
@@ -370,17 +393,18 @@ def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[s
         row[f"series_{name}"] = None
     try:
         this_rig = case_rig(rig, _changes(keys, values))
-        shape = (int(round(this_rig.sim.duration / this_rig.controller.sample_period)) + 1, S.N_SIGNALS)
+        # the kernel scores the run as it goes: rows are recorded only for the series asked for
+        samples = int(round(this_rig.sim.duration / this_rig.controller.sample_period)) + 1 if series else 0
         buf = getattr(_local, "buffer", None)
-        if buf is None or buf.shape != shape:
-            buf = _local.buffer = np.empty(shape)  # one buffer per worker thread: memory flat in cases
-        status, rows, steps, data = run_data(this_rig, out=buf)
+        if buf is None or buf.shape[0] != samples:
+            buf = _local.buffer = np.empty((samples, S.N_SIGNALS))  # one buffer per worker thread: memory flat in cases
+        status, rows, steps, data, metrics = run(this_rig, out=buf)
         st = Status(status)
         row["steps"] = steps
         if st is Status.OK:
-            row.update(result_metrics(this_rig, data[:rows]))
+            row.update(metrics)
         else:
-            t = data[rows - 1, S.SIG_TIME] if rows else 0.0
+            t = max(rows - 1, 0) * this_rig.controller.sample_period
             row.update(status=st.name.lower(), message=f"simulation stopped at t = {t:.4f} s: {st.message}")
         for name in series:
             row[f"series_{name}"] = data[:rows:series_every, S.INDEX[name]].tolist()

@@ -13,7 +13,8 @@ TUNE_FILES = ("tune.json", "landscape.csv", "landscape.png")
 def comparison_document(rig, result, command: list[str] | None) -> dict:
     """The JSON summary of a comparison (``comparison.json``, ``pamarm compare --json``)."""
     from pamarm.io.output import json_safe
-    from pamarm.study import compare as C
+    from pamarm.study.driver import driver_summary
+    from pamarm.study.findings import findings
 
     return json_safe({
         "command": command,
@@ -22,13 +23,13 @@ def comparison_document(rig, result, command: list[str] | None) -> dict:
         "reference": dict(result.reference),
         "best": dict(result.best),
         "summary": result.summary,
-        "findings": result.findings(),
-        "driver": C.driver_summary(rig),
+        "findings": findings(result),
+        "driver": driver_summary(rig),
     })
 
 
 def write_comparison(folder, rig, result, document: dict, *, plot: bool = True) -> None:
-    from pamarm.study import compare as C
+    from pamarm.study import tables as C
 
     h, rows = C.runs_table(result)
     folder.file("runs.csv").write_text(C.csv_text(h, rows), encoding="utf-8")
@@ -43,10 +44,12 @@ def write_comparison(folder, rig, result, document: dict, *, plot: bool = True) 
     folder.file("comparison.json").write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
     if plot:
         from pamarm.plotting import save_figure
+        from pamarm.study.comparison_figures import pareto_figure, response_panels
+        from pamarm.study.driver import driver_figure
 
-        save_figure(C.pareto_figure(result), folder.file("pareto.png"))
-        save_figure(C.response_panels(rig, result), folder.file("responses.png"))
-        save_figure(C.driver_figure(rig), folder.file("driver.png"))
+        save_figure(pareto_figure(result), folder.file("pareto.png"))
+        save_figure(response_panels(rig, result), folder.file("responses.png"))
+        save_figure(driver_figure(rig), folder.file("driver.png"))
 
 
 def _parquet(path, header, rows) -> None:
@@ -76,7 +79,7 @@ def tune_document(result, command: list[str] | None) -> dict:
 
 
 def write_tuning(folder, result, document: dict, *, plot: bool = True) -> None:
-    from pamarm.study import compare as C
+    from pamarm.study import tables as C
 
     folder.file("tune.json").write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
     header, rows = landscape_table(result)

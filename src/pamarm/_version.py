@@ -1,0 +1,3 @@
+"""The package's version (the one in pyproject.toml), importable from every layer."""
+
+__version__ = "0.1.0"
