@@ -19,13 +19,13 @@ from pamarm.models import mckibben as MK
 from pamarm.models.arm import gravity_torque
 from pamarm.models.muscle import MuscleGeometry, build_muscle_table
 from pamarm.models.muscles import mckibben_muscle
-from pamarm.models.sensors import FRAME_ANGLE, FRAME_FORCE_FLEXOR, FRAME_PRESSURE_FLEXOR, FRAME_SIZE
-from pamarm.sim import kernel as K
+from pamarm.models.sensors import Frame
+from pamarm.sim.model import muscle_sample
 from pamarm.sim.engine import Setup, muscle_table, simulate
 from pamarm.sim.reference import agreement, simulate_reference
+from pamarm.units import RAD_PER_DEG
 from test_force_map import table_rig, table_rig_folder  # a table copy of a McKibben rig
 
-DEG = math.pi / 180.0
 TOP = pathlib.Path(__file__).resolve().parents[1] / "rigs"
 PRESETS = ("festo_dmsp20", "mckibben_lab")
 
@@ -81,19 +81,18 @@ def test_the_built_in_rig_keeps_the_straight_fibre_table_and_the_papers_spring(r
     assert np.array_equal(muscle_table(m).packed(), direct.packed())
     assert muscle_table(m).operating_range == (0.01, 0.32)
     p = Setup(rig).law_params
-    assert p[L.CP_KB_FLEXOR] == 0.0 and p[L.CP_KB_EXTENSOR] == 0.0
+    assert p.resistance_slope_flexor == 0.0 and p.resistance_slope_extensor == 0.0
 
 
 def test_the_energy_law_uses_the_mckibben_muscles_own_stiffness(preset):
     """W_e = F_e²/(2 K) with K = Ka P + k_b: the bladder's stiffness is part of the spring."""
     s = Setup(preset)
     k_b = preset.muscle.bladder_stiffness
-    assert s.law_params[L.CP_KB_FLEXOR] == pytest.approx(-k_b) and s.law_params[L.CP_KB_EXTENSOR] == pytest.approx(-k_b)
-    frame = np.zeros(FRAME_SIZE)
-    frame[FRAME_PRESSURE_FLEXOR] = 2e5
-    frame[FRAME_ANGLE] = preset.task.target
+    p = s.law_params
+    assert p.resistance_slope_flexor == pytest.approx(-k_b) and p.resistance_slope_extensor == pytest.approx(-k_b)
     load = preset.gravity_moment * math.sin(preset.task.target) / preset.arm.pulley_radius
-    frame[FRAME_FORCE_FLEXOR] = load + 50.0  # F_e = 50 N carried by the flexor
+    frame = Frame(angle=preset.task.target, velocity=0.0, force_flexor=load + 50.0,  # F_e = 50 N carried by the flexor
+                  force_extensor=0.0, pressure_flexor=2e5, pressure_extensor=0.0)
     _, elastic = L.vibration_energy(s.law_params, frame)
     ka = s.pressure.target.area_slope_flexor
     assert elastic == pytest.approx(50.0**2 / (2 * (ka * 2e5 + k_b)), rel=1e-12)
@@ -102,13 +101,14 @@ def test_the_energy_law_uses_the_mckibben_muscles_own_stiffness(preset):
 @pytest.mark.parametrize("angle_deg", [0.0, 30.0, 60.0])
 def test_pressure_controller_holds_the_pose_with_the_requested_stiffness(preset, angle_deg):
     s = Setup(preset)
-    angle = angle_deg * DEG
+    angle = angle_deg * RAD_PER_DEG
     ps = solve_pressures(preset, s.table, angle, preset.task.stiffness)
     patm = preset.pneumatics.atmospheric_pressure
     r = preset.arm.pulley_radius
 
     def tau(th):
-        f1, f2, *_ = K.muscle_pair(s.plant, s.packed_table, th, patm + ps.flexor, patm + ps.extensor)
+        m = muscle_sample(s.plant, s.packed_table, th, patm + ps.flexor, patm + ps.extensor)
+        f1, f2 = m.force_flexor, m.force_extensor
         return r * (f1 - f2)
 
     assert abs(tau(angle) + gravity_torque(angle, preset.gravity_moment)) < 1e-6
@@ -120,7 +120,7 @@ def test_infeasible_requests_name_the_mckibben_limits(preset):
     t = muscle_table(preset.muscle)
     with pytest.raises(InfeasibleError, match=rf"outside the model's range \(0.0001, {preset.muscle.eps_max:g}\)"):
         # the flexor beyond the muscle's maximum contraction, where it is slack
-        solve_pressures(preset.replace(arm={"neutral_contraction": 0.3}), t, 60 * DEG, preset.task.stiffness)
+        solve_pressures(preset.replace(arm={"neutral_contraction": 0.3}), t, 60 * RAD_PER_DEG, preset.task.stiffness)
     with pytest.raises(InfeasibleError, match="above pneumatics.max_pressure"):
         solve_pressures(preset, t, preset.task.target, 100 * preset.task.stiffness)
 
