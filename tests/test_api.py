@@ -72,7 +72,8 @@ def test_simulate_is_the_engine_on_the_same_rig():
     ours = pamarm.simulate(theta_alpha_deg=20, duration_s=SHORT)
     rig = library_load_rig(overrides=[f"controller.dissipation_section={20 * DEG!r}", f"sim.duration={SHORT}"])
     theirs = library_simulate(rig)
-    assert np.array_equal(ours.data, theirs.data) and ours.metrics == theirs.metrics
+    assert np.array_equal(ours.data, theirs.data)
+    np.testing.assert_equal(ours.metrics, theirs.metrics)  # equal, a NaN (no settling) included
     off = pamarm.simulate(law="none", duration_s=SHORT)
     assert off.law == "none" and off.rig.controller.law == "none"  # the rig records the law: it reruns
 
@@ -82,7 +83,7 @@ def test_a_result_is_a_table_a_figure_and_a_short_summary(tmp_path):
 
     r = pamarm.simulate(duration_s=SHORT)
     df = r.to_pandas()
-    write_result(r, tmp_path / "run", plot=False)
+    write_result(r, tmp_path / "run")  # no figure_png: no response.png
     csv = (tmp_path / "run" / "timeseries.csv").read_text().splitlines()
     assert list(df.columns) == csv[0].split(",")  # the CSV's column names, with their units
     last = [float(v) for v in csv[-1].split(",")]

@@ -134,7 +134,7 @@ def test_the_muscle_table_is_cached_on_disk_and_a_bad_cache_is_rebuilt(rig, tmp_
 
     monkeypatch.setenv("PAMARM_CACHE_DIR", str(tmp_path))
     params = rig.muscle.__class__(**dict(rig.muscle.to_dict(), table_points=321))
-    built = setup._build_muscle_table(params)
+    built = setup.build_table(params)
     setup.muscle_table.cache_clear()
     first = setup.muscle_table(params)
     (stored,) = (tmp_path / "muscle-tables").glob("*.npz")

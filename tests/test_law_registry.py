@@ -116,3 +116,13 @@ def test_the_lockstep_runtime_runs_it_as_the_simulation_does(rig, toy):
     summary = report.summary(r)
     assert summary["peak_brake_command_nm"] == pytest.approx(sim.metrics["peak_brake_command_nm"], rel=1e-5)
     assert sim.metrics["peak_brake_command_nm"] > 0.1
+
+
+@pytest.mark.parametrize("law", ["none", "energy", "constant", "onoff", "skyhook", "bangbang", "clipped", "gaussian",
+                                 "remaining"])
+def test_a_law_says_it_reads_the_section_exactly_when_the_section_changes_its_run(rig, law):
+    # the registry's ``section`` flag decides whether --theta-alpha is accepted, and what the
+    # explorer shows: it must agree with what the law does (constant in its section window)
+    base = rig.replace(controller={"law": law, "constant_window": "section"}, sim={"duration": 0.8})
+    runs = [simulate(base.replace(controller={"dissipation_section": d * DEG})).data for d in (5.0, 30.0)]
+    assert get_law(law).uses_section(base) == (not np.array_equal(*runs))

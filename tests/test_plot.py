@@ -133,8 +133,8 @@ def test_fig10_and_fig11_show_what_they_say(runs, tmp_path):
 
 
 def test_plot_overlays_several_runs_in_one_colour_each(runs, tmp_path, capsys):
-    write_result(runs[30.0], tmp_path / "energy", plot=False)
-    write_result(runs[0.0], tmp_path / "none", plot=False)
+    write_result(runs[30.0], tmp_path / "energy")
+    write_result(runs[0.0], tmp_path / "none")
     assert main(["plot", str(tmp_path / "energy"), str(tmp_path / "none")]) == 2  # where would it go?
     assert "--out: needed to overlay 2 runs" in capsys.readouterr().err
     assert main(["plot", str(tmp_path / "energy"), str(tmp_path / "none"), "--out", str(tmp_path / "energy")]) == 2

@@ -353,16 +353,16 @@ def _bar(desc: str, progress: bool):
 def _scenarios(scenarios: Scenarios) -> list | None:
     """None (the default set), a scenario file's path, or a list of Scenario or mappings with
     name, load_n, target_deg and stiffness_nm_per_deg."""
-    from pamarm.study import compare as C
+    from pamarm.study import scenarios as S
 
     if scenarios is None:
         return None
     if isinstance(scenarios, (str, os.PathLike)):
         with _python_errors({"--scenarios": "scenarios"}):
-            return C.load_scenarios(scenarios)
+            return S.load_scenarios(scenarios)
     out = []
     for i, s in enumerate(scenarios):
-        if isinstance(s, C.Scenario):
+        if isinstance(s, S.Scenario):
             out.append(s)
             continue
         if not isinstance(s, Mapping):
@@ -373,7 +373,7 @@ def _scenarios(scenarios: Scenarios) -> list | None:
             raise ParameterError(f"scenarios[{i}]: expected exactly the keys {', '.join(sorted(keys))}, got "
                                  f"{', '.join(sorted(map(str, s)))}")
         vals = {k: _number(f"scenarios[{i}][{k!r}]", s[k], "") for k in keys - {"name"}}
-        out.append(C.Scenario(str(s["name"]), vals["load_n"], vals["target_deg"] * RAD_PER_DEG,
+        out.append(S.Scenario(str(s["name"]), vals["load_n"], vals["target_deg"] * RAD_PER_DEG,
                               vals["stiffness_nm_per_deg"] / RAD_PER_DEG))
     if not out:
         raise ParameterError("scenarios: expected at least one scenario")
@@ -468,8 +468,8 @@ def tune(rig: RigLike = None, *, law: str = "energy", param: str | None = None,
     """
     from pamarm import _laws, cost
     from pamarm.results import TuneResult
-    from pamarm.study import compare as C
     from pamarm.study import tune as T
+    from pamarm.study.scenarios import default_scenarios
 
     r = _task_rig(rig, target_deg=target_deg, stiffness_nm_per_deg=stiffness_nm_per_deg, load_n=load_n,
                   duration_s=duration_s, overrides=overrides)
@@ -490,7 +490,7 @@ def tune(rig: RigLike = None, *, law: str = "energy", param: str | None = None,
         raise ParameterError(f"weights = {weights!r}: expected three non-negative numbers (J_v, J_e, settling) with a "
                              f"positive sum")
     key, lower, upper = tune_parameter(law, param, bounds, "param", "bounds")
-    sc = C.default_scenarios(r)[:1] if paper else _scenarios(scenarios)
+    sc = default_scenarios(r)[:1] if paper else _scenarios(scenarios)
     with _python_errors():
         cost.check_rig(r, allow_large=allow_large, what="each run of the tuning")
     with _python_errors({"--param": "param"}), _folder(out, overwrite, "tune") as folder:

@@ -125,14 +125,14 @@ class CompareResult:
     def to_pandas(self) -> "pandas.DataFrame":
         """Every run: scenario, load_n, target_deg, stiffness_nm_per_deg, law, setting, status, the raw
         metrics and the ratios to the brake-off run of the scenario (``runs.csv``)."""
-        from pamarm.study.compare import runs_table
+        from pamarm.study.tables import runs_table
 
         header, rows = runs_table(self.raw)
         return _pandas().DataFrame(rows, columns=header)
 
     def summary(self) -> "pandas.DataFrame":
         """Per law and setting: mean and worst ratios over the scenarios, cost, Pareto (``summary.csv``)."""
-        from pamarm.study.compare import summary_table
+        from pamarm.study.tables import summary_table
 
         header, rows = summary_table(self.raw)
         return _pandas().DataFrame(rows, columns=header)
@@ -149,13 +149,13 @@ class CompareResult:
         return _pandas().concat([chosen.drop(columns="score"), reference], ignore_index=True)
 
     def markdown(self) -> str:
-        from pamarm.study.compare import markdown_table
+        from pamarm.study.tables import markdown_table
 
         return markdown_table(self.raw)
 
     def plot(self) -> "Figure":
         """Mean J_v ratio against mean J_e ratio per law over its sweep, with the Pareto front."""
-        from pamarm.study.compare import pareto_figure
+        from pamarm.study.comparison_figures import pareto_figure
 
         return detached(pareto_figure(self.raw))
 

@@ -73,16 +73,17 @@ def add_rig_options(p: argparse.ArgumentParser, *, controller: str | None = "one
     """The rig and task options. ``controller``: ``"one"`` (``--controller LAW`` and
     ``--theta-alpha``), ``"list"`` (``--controller LAW[,LAW...]``, repeatable) or None."""
     from pamarm._laws import law_names
+    from pamarm.control.registry import describe_laws
 
     add_rig_file_option(p)
     if controller == "one":
         p.add_argument("--controller", choices=law_names(), metavar="LAW",
-                       help=f"brake law: {', '.join(law_names())} (default: the rig's)")
+                       help=f"brake law (default: the rig's): {describe_laws()}")
         p.add_argument("--theta-alpha", type=_finite, metavar="DEG",
                        help="dissipation section theta_alpha [deg] (laws with a section only)")
     elif controller == "list":
         p.add_argument("--controller", action="append", default=[], metavar="LAW[,LAW...]",
-                       help=f"brake laws to run, comma-separated or repeated: {', '.join(law_names())} (default: all)")
+                       help=f"brake laws to run, comma-separated or repeated (default: all): {describe_laws()}")
     p.add_argument("--target", type=_finite, metavar="DEG", help="desired angle [deg]")
     p.add_argument("--stiffness", type=_finite, metavar="NM_PER_DEG", help="joint stiffness [N m/deg]")
     p.add_argument("--load", type=_finite, metavar="N", help="load weight at the tip [N]")

@@ -261,7 +261,8 @@ register_law(BrakeLaw(
     gains=("gaussian_width", "gaussian_torque"),
     free=(FreeParameter("gaussian_width", "sigma", "deg", 1 / RAD_PER_DEG, 0.5 * RAD_PER_DEG, 30 * RAD_PER_DEG,
                         tuple(d * RAD_PER_DEG for d in (0.5, 1, 2, 5, 10, 20)), log=True),
-          FreeParameter("gaussian_torque", "T_g", "N m", 1.0, 0.1, 5.6, (0.5, 1.0, 2.0, 4.0, 5.6)))))
+          FreeParameter("gaussian_torque", "T_g", "N m", 1.0, 0.1, 5.6, (0.5, 1.0, 2.0, 4.0, 5.6))),
+    section=True))  # it latches on inside the section
 register_law(BrakeLaw("remaining", remaining_law,
                       "the energy law with the remaining-angle denominator D = max(theta_d - theta, delta)",
                       free=(_SECTION,), section=True))

@@ -26,8 +26,10 @@ be plain Python that numba can compile (``pamarm._jit.jit`` leaves it plain with
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import sys
 from dataclasses import dataclass, field
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Callable
 
 from pamarm.errors import ParameterError
@@ -90,8 +92,37 @@ class BrakeLaw:
         return values + (0.0,) * (MAX_GAINS - len(values))
 
 
-#: Every registered law by name, in id order.
-LAWS: dict[str, BrakeLaw] = {}
+_REGISTERED: dict[str, BrakeLaw] = {}
+
+
+def _builtins() -> dict[str, BrakeLaw]:
+    """The registry with the built-in laws in it: they are registered when :mod:`pamarm.control.laws`
+    is first imported, which loads numba, so ``import pamarm`` (parameters, the rig file) does not
+    pay for it; every reader of the registry goes through here."""
+    if "pamarm.control.laws" not in sys.modules:
+        importlib.import_module("pamarm.control.laws")
+    return _REGISTERED
+
+
+class _Registry(Mapping):
+    """A read-only view of the registered laws by name, in id order, with the built-in ones loaded
+    on first read."""
+
+    def __getitem__(self, name: str) -> BrakeLaw:
+        return _builtins()[name]
+
+    def __iter__(self):
+        return iter(list(_builtins()))
+
+    def __len__(self) -> int:
+        return len(_builtins())
+
+    def __repr__(self) -> str:
+        return f"LAWS({', '.join(self)})"
+
+
+#: Every registered law by name, in id order (read-only; :func:`register_law` adds one).
+LAWS = _Registry()
 
 
 class _Live(Sequence):
@@ -101,16 +132,16 @@ class _Live(Sequence):
         self._item = item
 
     def __getitem__(self, i):
-        return self._item(list(LAWS.values())[i])
+        return self._item(list(_builtins().values())[i])
 
     def __len__(self) -> int:
-        return len(LAWS)
+        return len(_builtins())
 
     def __iter__(self):
-        return (self._item(law) for law in list(LAWS.values()))
+        return (self._item(law) for law in list(_builtins().values()))
 
     def __contains__(self, value) -> bool:
-        return any(self._item(law) == value for law in LAWS.values())
+        return any(self._item(law) == value for law in _builtins().values())
 
     def __repr__(self) -> str:
         return repr(list(self))
@@ -124,40 +155,41 @@ LAWS_BY_ID = _Live(lambda law: law)
 
 def register_law(law: BrakeLaw) -> BrakeLaw:
     """Add ``law`` to the registry with the next id; returns the registered record."""
+    _builtins()  # the built-in laws keep the first ids
     if not law.name.isidentifier():
         raise ParameterError(f"brake law name {law.name!r}: expected an identifier (letters, digits, underscores)")
-    if law.name in LAWS:
+    if law.name in _REGISTERED:
         raise ParameterError(f"brake law {law.name!r} is registered already")
     if len(law.gains) > MAX_GAINS:
         raise ParameterError(f"brake law {law.name!r}: at most {MAX_GAINS} gains, got {len(law.gains)}")
-    registered = dataclasses.replace(law, gains=tuple(law.gains), free=tuple(law.free), law_id=len(LAWS))
-    LAWS[law.name] = registered
+    registered = dataclasses.replace(law, gains=tuple(law.gains), free=tuple(law.free), law_id=len(_REGISTERED))
+    _REGISTERED[law.name] = registered
     return registered
 
 
 def unregister_law(name: str) -> None:
     """Remove the most recently registered law ``name`` (for tests of registered laws); the ids of
     the others must stay as they are, so only the last one can go."""
-    if name not in LAWS:
-        raise ParameterError(f"unknown brake law {name!r}; known: {', '.join(LAWS)}")
-    if next(reversed(LAWS)) != name:
+    if name not in _builtins():
+        raise ParameterError(f"unknown brake law {name!r}; known: {', '.join(_REGISTERED)}")
+    if next(reversed(_REGISTERED)) != name:
         raise ParameterError(f"brake law {name!r} is not the last one registered; only that one can be removed")
-    del LAWS[name]
+    del _REGISTERED[name]
 
 
 def get_law(name: str) -> BrakeLaw:
     """The registered law ``name``; a :class:`ParameterError` naming the known ones if there is none."""
     try:
-        return LAWS[name]
+        return _builtins()[name]
     except KeyError:
         raise ParameterError(f"unknown brake law {name!r}; known: {', '.join(LAWS)}") from None
 
 
 def law_ids() -> dict[str, int]:
     """{name: id} of every registered law."""
-    return {name: law.law_id for name, law in LAWS.items()}
+    return {name: law.law_id for name, law in _builtins().items()}
 
 
 def describe_laws(exclude: tuple[str, ...] = ()) -> str:
     """``name: description`` of every law (for help texts), separated by semicolons."""
-    return "; ".join(f"{name}: {law.description}" for name, law in LAWS.items() if name not in exclude)
+    return "; ".join(f"{name}: {law.description}" for name, law in _builtins().items() if name not in exclude)
