@@ -29,7 +29,9 @@ def test_simulate_out_writes_loadable_files(tmp_path):
     p = run("simulate", "--controller", "none", "--duration", "1", "--out", str(out))
     assert p.returncode == 0, p.stderr
     names = sorted(os.listdir(out))
-    assert names == ["config.toml", "metrics.json", "response.png", "timeseries.csv"]
+    assert names == [".pamarm-manifest.json", "config.toml", "metrics.json", "response.png", "timeseries.csv"]
+    manifest = json.loads((out / ".pamarm-manifest.json").read_text())  # the set, file by file
+    assert sorted(manifest["files"]) == names[1:] and manifest["command"][1:3] == ["simulate", "--controller"]
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
     for col in ["time_s", "theta_deg", "omega_rad_s", "p_flexor_kpa", "p_extensor_kpa", "f_flexor_n", "f_extensor_n",
                 "brake_cmd_v", "tau_muscle_nm", "tau_brake_nm", "tau_damping_nm", "tau_gravity_nm",
@@ -78,3 +80,18 @@ def test_rig_folder_is_reachable_at_the_top_level():
 
     top = pathlib.Path(__file__).resolve().parents[1] / "rigs" / "tomori2013"
     assert (top / "rig.toml").is_file() and (top / "README.md").is_file()
+
+
+def test_help_names_the_units_and_every_registered_law(capsys, monkeypatch):
+    import pytest
+
+    from pamarm.cli import main
+    from pamarm.control.registry import LAWS
+
+    monkeypatch.setenv("COLUMNS", "4000")  # no line wrapping inside a description
+    with pytest.raises(SystemExit):
+        main(["simulate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--theta-alpha DEG" in text and "--target DEG" in text and "--stiffness NM_PER_DEG" in text
+    for name, law in LAWS.items():
+        assert f"{name}: {law.description}" in text

@@ -6,6 +6,7 @@ import math
 import pytest
 
 from pamarm.study import compare as C
+from pamarm.study import scenarios as SC
 from pamarm.cli import main
 from pamarm.params import ParameterError
 from pamarm.sim.engine import simulate
@@ -36,7 +37,7 @@ def small(rig):
 
 def test_default_scenario_set_is_the_paper_case_plus_the_documented_grid(rig):
     s = C.default_scenarios(rig)
-    assert len(s) == 1 + len(C.GRID_LOADS_N) * len(C.GRID_TARGETS_DEG) * len(C.GRID_STIFFNESS_NM_PER_DEG)
+    assert len(s) == 1 + len(SC.GRID_LOADS_N) * len(SC.GRID_TARGETS_DEG) * len(SC.GRID_STIFFNESS_NM_PER_DEG)
     assert s[0].name == "paper" and s[0].load == rig.task.load and s[0].target == rig.task.target
     loads = {x.load for x in s[1:]}
     assert min(loads) == 0.0 and max(loads) == 15.0
@@ -73,22 +74,22 @@ def test_pareto_front_marks_only_non_dominated_points():
 def test_scenario_file_errors_name_the_problem(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(SCENARIOS)
-    assert [s.name for s in C.load_scenarios(p)] == ["paper", "light"]
+    assert [s.name for s in SC.load_scenarios(p)] == ["paper", "light"]
     p.write_text(SCENARIOS.replace("load_n = 0.0", "load_n = 0.0\nmass = 1"))
     with pytest.raises(ParameterError, match="unknown key 'mass'"):
-        C.load_scenarios(p)
+        SC.load_scenarios(p)
     p.write_text(SCENARIOS.replace('target_deg = 60\nstiffness_nm_per_deg = 0.2', 'target_deg = "x"\nstiffness_nm_per_deg = 0.2'))
     with pytest.raises(ParameterError, match="target_deg = 'x' must be a finite number"):
-        C.load_scenarios(p)
+        SC.load_scenarios(p)
     with pytest.raises(ParameterError, match="no such file"):
-        C.load_scenarios(tmp_path / "missing.toml")
+        SC.load_scenarios(tmp_path / "missing.toml")
 
 
 def test_cli_compare_writes_tables_and_figures(tmp_path, capsys):
     p = tmp_path / "s.toml"
     p.write_text(SCENARIOS)
     out = tmp_path / "cmp"
-    code = main(["compare", "--scenarios", str(p), "--laws", "skyhook,bangbang", "--no-sweep", "--out", str(out)])
+    code = main(["compare", "--scenarios", str(p), "--controller", "skyhook,bangbang", "--no-sweep", "--out", str(out)])
     assert code == 0
     for name in ("runs.csv", "summary.csv", "comparison.md", "comparison.json", "pareto.png", "responses.png", "driver.png"):
         assert (out / name).stat().st_size > 0, name
@@ -99,11 +100,11 @@ def test_cli_compare_writes_tables_and_figures(tmp_path, capsys):
     assert len(lines) == 1 + 2 * 4
     assert "| energy |" in (out / "comparison.md").read_text()
     printed = capsys.readouterr()
-    assert "Pareto" in printed.out and "runs (100 %)" in printed.err
+    assert "Pareto" in printed.out and "run/s" in printed.err
 
 
 def test_cli_compare_user_errors_are_one_line(tmp_path, capsys):
-    assert main(["compare", "--laws", "magic"]) == 2
+    assert main(["compare", "--controller", "magic"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown brake law 'magic'" in err[0]
     bad = tmp_path / "bad.toml"
@@ -119,7 +120,7 @@ def test_cli_compare_writes_parquet(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(SCENARIOS)
     out = tmp_path / "cmp"
-    assert main(["compare", "--scenarios", str(p), "--laws", "skyhook", "--no-sweep", "--no-plot", "--out", str(out)]) == 0
+    assert main(["compare", "--scenarios", str(p), "--controller", "skyhook", "--no-sweep", "--no-plot", "--out", str(out)]) == 0
     table = pq.read_table(out / "runs.parquet")
     assert table.num_rows == 2 * 3
     assert set(table.column("law").to_pylist()) == {"none", "energy", "skyhook"}

@@ -1,4 +1,5 @@
 import csv
+import html as htmllib
 import math
 import re
 import subprocess
@@ -191,8 +192,8 @@ def test_html_is_self_contained_and_says_what_the_markdown_says(study):
     for header, body in md_tables(md):
         for cells in body[:3]:
             for cell in cells:
-                plain = cell.replace("`", "").replace("**", "").replace("\\|", "|")
-                plain = plain.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+                plain = re.sub(r"\\(.)", r"\1", cell.replace("`", "").replace("**", ""))  # Markdown escapes
+                plain = htmllib.unescape(plain).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
                 assert plain in html.replace("<code>", "").replace("</code>", "").replace("<strong>", "").replace(
                     "</strong>", ""), cell
     for name in ("fig8.png", "fig9.png", "fig10.png", "fig11.png"):
@@ -230,7 +231,7 @@ def test_report_states_claims_provenance_and_sensitivity(study, rig):
 def test_measured_run_is_overlaid_and_compared(rig, tmp_path):
     # a "measured" run that is the model itself must agree to rounding; a shifted one must not
     thirty = simulate(rig.replace(controller={"dissipation_section": 30 * DEG}))
-    write_result(thirty, tmp_path / "same", plot=False)
+    write_result(thirty, tmp_path / "same")
     same = load_measured_run(tmp_path / "same" / "timeseries.csv")
     rep = reproduce(rig, tmp_path / "a", weights=Weights(1, 0), measured=same, sensitivity=False)
     claim = rep.claims[-1]
@@ -238,17 +239,25 @@ def test_measured_run_is_overlaid_and_compared(rig, tmp_path):
     md = (tmp_path / "a" / "report.md").read_text()
     assert "## Measured run" in md and "`theta_deg`" in md
 
-    shifted = type(same)(same.time, dict(same.columns, theta=same["theta"] + 8 * DEG), "shifted.csv", {})
+    # the CSV's metadata and name are the user's text: shown literally, never as markup or terminal codes
+    hostile = {"operator": "<script>alert(1)</script>", "note": "\x1b[31mred\x1b[0m | `x` *y* [l](http://e)"}
+    shifted = type(same)(same.time, dict(same.columns, theta=same["theta"] + 8 * DEG), "shift<b>ed.csv", hostile)
     rep = reproduce(rig, tmp_path / "b", weights=Weights(1, 0), measured=shifted, sensitivity=False)
     assert rep.claims[-1].verdict == "not reproduced"
     assert "RMS angle difference is 8.00 deg" in rep.claims[-1].evidence
+    md, page = ((tmp_path / "b" / name).read_text() for name in ("report.md", "report.html"))
+    for text in (md, page):
+        assert "<script>" not in text and "<b>" not in text and "\x1b" not in text
+        assert "&lt;script&gt;alert(1)&lt;/script&gt;" in text and "shift&lt;b&gt;ed.csv" in text
+    assert r"red \| \`x\` \*y\* \[l\](http://e)" in md  # no table cell, code, emphasis or link
+    assert "red | `x` *y* [l](http://e)" in page and "<code>x</code>" not in page
 
 
 def test_a_short_measured_run_cannot_confirm_fig10(rig, tmp_path):
     # an aborted run (e.g. a rig log that ended in the safe state after 0.2 s) agrees with the model
     # over its span but says nothing about the vibration: "not checked", not "reproduced"
     thirty = simulate(rig.replace(controller={"dissipation_section": 30 * DEG}))
-    write_result(thirty, tmp_path / "same", plot=False)
+    write_result(thirty, tmp_path / "same")
     full = load_measured_run(tmp_path / "same" / "timeseries.csv")
     keep = full.time <= 0.2
     short = type(full)(full.time[keep], {k: v[keep] for k, v in full.columns.items()}, "short.csv", {})
@@ -281,7 +290,7 @@ def cli(*args):
 def test_cli_progress_quiet_and_errors(tmp_path):
     p = cli("reproduce", "--no-sensitivity", "--weights", "1,0", "--out", str(tmp_path / "r"))
     assert p.returncode == 0, p.stderr
-    assert "pamarm reproduce: sweep: 51/51 cases" in p.stderr and "done in" in p.stderr
+    assert "reproduce: sweep: " in p.stderr and "51/51 [" in p.stderr and "pamarm reproduce: done in" in p.stderr
     assert p.stdout.startswith("selected theta_alpha = ")
     rows = read_sweep(tmp_path / "r")
     jv = [num(r["speed_integral_rad"]) for r in rows]

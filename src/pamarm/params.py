@@ -5,6 +5,10 @@ allowed ``choices`` for a string) and a one-line ``doc``. Values are never defau
 from a rig file (``rigs/<rig>/rig.toml``), so that a missing key is an error rather than a silent
 fallback. Construction validates every field once, with a message naming the key, the value, the
 unit and the allowed range.
+
+The parameter sets sit above the models and controllers (which read them by attribute) and below
+the simulation: ``controller.law`` is validated against the brake-law registry of
+:mod:`pamarm.control.registry`, so a registered law is a valid choice everywhere at once.
 """
 
 from __future__ import annotations
@@ -14,33 +18,46 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-DEG = math.pi / 180.0
+from pamarm._text import excerpt, number_text, parse_float, parse_int, printable
+from pamarm.control.registry import LAW_NAMES
+from pamarm.errors import PamarmError, ParameterError  # noqa: F401 (re-exported: pamarm.params.PamarmError)
+from pamarm.units import RAD_PER_DEG
+
+#: At most this many integration steps per control sample (sim.dt >= sample_period / this). Far
+#: beyond any useful resolution (the default is 5), it keeps the step counts of a run within the
+#: integers the compiled kernel counts with: sim.dt = 1e-300 would otherwise pass its range check
+#: and fail inside the kernel.
+MAX_STEPS_PER_SAMPLE = 1_000_000
 
 
-class PamarmError(Exception):
-    """Base of every error pamarm raises on purpose."""
+def _p(unit: str, lo: float, hi: float, doc: str, *, integer: bool = False, open_lo: bool = False,
+       models: tuple[str, ...] | None = None):
+    """A number; with ``models`` it is a key of those muscle models only (absent, None, otherwise)."""
+    meta = {"unit": unit, "bounds": (lo, hi), "doc": doc, "integer": integer, "open_lo": open_lo}
+    if models:
+        return field(default=None, metadata={**meta, "models": models})
+    return field(metadata=meta)
 
 
-class ParameterError(PamarmError, ValueError):
-    """A parameter is missing, unknown, of the wrong type, non-finite or out of its bounds."""
-
-
-def _p(unit: str, lo: float, hi: float, doc: str, *, integer: bool = False, open_lo: bool = False):
-    return field(metadata={"unit": unit, "bounds": (lo, hi), "doc": doc, "integer": integer, "open_lo": open_lo})
-
-
-def _choice(choices: tuple[str, ...], doc: str):
+def _choice(choices: tuple[str, ...], doc: str, *, models: tuple[str, ...] | None = None):
+    if models:
+        return field(default=None, metadata={"unit": "", "choices": choices, "doc": doc, "models": models})
     return field(metadata={"unit": "", "choices": choices, "doc": doc})
 
 
-def _table(unit: str, lo: float, hi: float, doc: str):
-    return field(default=(), metadata={"unit": unit, "bounds": (lo, hi), "doc": doc, "table": True})
+def _table(unit: str, lo: float, hi: float, doc: str, *, models: tuple[str, ...] | None = None):
+    meta = {"unit": unit, "bounds": (lo, hi), "doc": doc, "table": True}
+    if models:
+        meta["models"] = models
+    return field(default=(), metadata=meta)
 
 
 def _fmt_range(meta: dict) -> str:
     lo, hi = meta["bounds"]
     left = "(" if meta.get("open_lo") else "["
     unit = f" {meta['unit']}" if meta["unit"] else ""
+    if meta.get("integer"):  # exact: the largest seed is 9223372036854775807, not 9.22337e+18
+        return f"{left}{int(lo)}, {int(hi)}]{unit}"
     return f"{left}{lo:g}, {hi:g}]{unit}"
 
 
@@ -48,10 +65,13 @@ def _check_number(section: str, name: str, value: Any, meta: dict) -> float | in
     key = f"{section}.{name}"
     unit = f" {meta['unit']}" if meta["unit"] else ""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{key} = {value!r}: expected a number in {_fmt_range(meta)}, got {type(value).__name__}")
+        raise ParameterError(f"{key} = {excerpt(value)}: expected a number in {_fmt_range(meta)}, "
+                             f"got {type(value).__name__}")
     if meta.get("integer"):
         if isinstance(value, float) and not value.is_integer():
-            raise ParameterError(f"{key} = {value!r}: expected an integer in {_fmt_range(meta)}")
+            raise ParameterError(f"{key} = {excerpt(value)}: expected an integer in {_fmt_range(meta)}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ParameterError(f"{key} = {value}{unit} is not finite; allowed range {_fmt_range(meta)}")
         value = int(value)
     else:
         value = float(value)
@@ -62,8 +82,8 @@ def _check_number(section: str, name: str, value: Any, meta: dict) -> float | in
         in_deg = ""
         if meta["unit"] == "rad":  # angles are typed in degrees on the command line
             left = "(" if meta.get("open_lo") else "["
-            in_deg = f"; in degrees: {value / DEG:.6g} outside {left}{lo / DEG:.6g}, {hi / DEG:.6g}]"
-        raise ParameterError(f"{key} = {value:g}{unit} is outside the allowed range {_fmt_range(meta)}{in_deg}")
+            in_deg = f"; in degrees: {value / RAD_PER_DEG:.6g} outside {left}{lo / RAD_PER_DEG:.6g}, {hi / RAD_PER_DEG:.6g}]"
+        raise ParameterError(f"{key} = {number_text(value)}{unit} is outside the allowed range {_fmt_range(meta)}{in_deg}")
     return value
 
 
@@ -73,12 +93,14 @@ def _validate(obj) -> None:
         meta = f.metadata
         value = getattr(obj, f.name)
         key = f"{section}.{f.name}"
+        if value is None and f.default is None:  # a key of another muscle model, absent
+            continue
         if "choices" in meta:
             if value not in meta["choices"]:
-                raise ParameterError(f"{key} = {value!r} is not one of {', '.join(meta['choices'])}")
+                raise ParameterError(f"{key} = {excerpt(value)} is not one of {', '.join(meta['choices'])}")
         elif meta.get("table"):
             if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-                raise ParameterError(f"{key} = {value!r}: expected a list of numbers in {_fmt_range(meta)}")
+                raise ParameterError(f"{key} = {excerpt(value)}: expected a list of numbers in {_fmt_range(meta)}")
             checked = tuple(_check_number(section, f"{f.name}[{i}]", v, meta) for i, v in enumerate(value))
             object.__setattr__(obj, f.name, checked)
         else:
@@ -99,6 +121,8 @@ class _Section:
         out = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if v is None:
+                continue
             if f.metadata.get("table"):
                 if len(v) == 0:
                     continue
@@ -107,36 +131,116 @@ class _Section:
         return out
 
 
+#: The muscle models (docs/muscles.md): the paper's straight-fibre muscle, a braided McKibben
+#: muscle (Chou–Hannaford with the Tondu–Lopez factor), and a measured or digitised force map.
+MUSCLE_MODELS = ("straight_fibre", "mckibben", "table")
+_SF, _MK, _TB = ("straight_fibre",), ("mckibben",), ("table",)
+
+from pamarm.models.force_map_data import (  # noqa: E402, F401 (re-exported: the map's limits are validated here)
+    MAP_MAX_GAP, MAP_MIN_CURVES, MAP_MIN_POINTS, MAP_TAPER, ForceMapCurve, force_map_coverage, force_map_curves,
+    force_map_weights)
+
+
 @dataclass(frozen=True, kw_only=True)
 class MuscleParams(_Section):
-    """Straight-fibre muscle (paper Table 1, model_spec §3)."""
+    """The muscles: one of :data:`MUSCLE_MODELS` and its keys (model_spec §3, docs/muscles.md).
+
+    Keys marked with ``models`` in their metadata belong to those models only: they must be given
+    for the chosen model and must be absent otherwise. A rig file without ``model`` predates the
+    key and means ``straight_fibre``, the only model there was.
+    """
 
     SECTION = "muscle"
-    segment_length: float = _p("m", 0.005, 1.0, "fibre length between cap and ring, l0", open_lo=True)
-    n_segments: int = _p("", 1, 20, "segments in series (rings + 1)", integer=True)
-    rest_radius: float = _p("m", 1e-3, 0.1, "rest radius r0 = d0/2")
-    wall_thickness: float = _p("m", 1e-5, 0.01, "rubber thickness t")
-    elastic_modulus: float = _p("Pa", 1e4, 1e8, "rubber elastic modulus E")
-    rubber_law: str = _choice(("linear", "plane_strain", "neo_hookean"), "rubber strain-energy law")
-    profile: str = _choice(("arc", "sine"), "assumed meridian shape of a bulging segment")
+    model: str = field(default="straight_fibre", metadata={
+        "unit": "", "choices": MUSCLE_MODELS,
+        "doc": "muscle model: the paper's straight-fibre muscle, a braided McKibben muscle, or a measured force map"})
+    # straight_fibre (paper Table 1, model_spec §3)
+    segment_length: float = _p("m", 0.005, 1.0, "fibre length between cap and ring, l0", open_lo=True, models=_SF)
+    n_segments: int = _p("", 1, 20, "segments in series (rings + 1)", integer=True, models=_SF)
+    rest_radius: float = _p("m", 1e-3, 0.1, "rest radius r0 = d0/2 (inner radius for mckibben and table)")
+    wall_thickness: float = _p("m", 1e-5, 0.01, "rubber thickness t", models=_SF)
+    elastic_modulus: float = _p("Pa", 1e4, 1e8, "rubber elastic modulus E", models=_SF)
+    rubber_law: str = _choice(("linear", "plane_strain", "neo_hookean"), "rubber strain-energy law", models=_SF)
+    profile: str = _choice(("arc", "sine"), "assumed meridian shape of a bulging segment", models=_SF)
+    # mckibben (Chou–Hannaford / Tondu–Lopez) and table
+    rest_length: float = _p("m", 0.01, 5.0, "active length at rest (zero contraction), l0", models=_MK + _TB)
+    braid_angle: float = _p("rad", 5.0 * RAD_PER_DEG, 50.0 * RAD_PER_DEG, "braid angle to the muscle's axis at rest, alpha0", models=_MK)
+    end_factor: float = _p("", 0.5, 3.0, "Tondu-Lopez end-effect factor k in (1 - k eps)^2 (1: Chou-Hannaford)",
+                           models=_MK)
+    bladder_force: float = _p("N", 0.0, 1e4, "bladder resistance at zero contraction, F_b (threshold pressure F_b/a(0))",
+                              models=_MK)
+    bladder_stiffness: float = _p("N/m", 0.0, 1e6, "bladder stiffness along the contraction, k_b: b = F_b + k_b x",
+                                  models=_MK)
+    # table (a measured or digitised force map; docs/muscles.md)
+    map_pressure: tuple = _table("Pa", 0.0, 1e7, "force map: gauge pressure of each point (read from force_map)",
+                                 models=_TB)
+    map_contraction: tuple = _table("", -0.5, 0.95, "force map: contraction ratio of each point", models=_TB)
+    map_force: tuple = _table("N", 0.0, 1e6, "force map: measured force of each point (0: slack)", models=_TB)
+    map_tolerance: float = _p("", 1e-6, 1.0, "largest misfit of F = a(eps) P - b(eps) to the map, over its largest force",
+                              models=_TB)
+    # every model
     fibre_stiffness: float = _p("N/m", 1e3, 1e9, "stiffness of the fibres below the table's contraction range, k_f")
     muscles_per_side: int = _p("", 1, 10, "muscles in parallel on each side, n_p (sharing one valve)", integer=True)
     eps_min: float = _p("", 1e-6, 0.05, "lowest tabulated contraction ratio")
     eps_max: float = _p("", 0.1, 0.95, "highest tabulated contraction ratio (clamp)")
-    table_points: int = _p("", 50, 100000, "points of the uniform contraction table", integer=True)
+    # each point costs about 0.5-1 ms to build (the old bound, 100,000, meant 100 s before the first
+    # step); 2,000 and 10,000 points give the paper case's J_v within 7e-8 (relative): more buy nothing
+    table_points: int = _p("", 50, 10000, "points of the uniform contraction table", integer=True)
 
     def _check(self):
+        for f in dataclasses.fields(self):
+            models = f.metadata.get("models")
+            if not models:
+                continue
+            value = getattr(self, f.name)
+            present = value is not None and value != ()
+            if self.model in models:
+                if not present:
+                    m = f.metadata
+                    allowed = f"one of {', '.join(m['choices'])}" if "choices" in m else _fmt_range(m)
+                    raise ParameterError(f"missing key muscle.{f.name} of muscle.model = {self.model} "
+                                         f"({m['doc']}; allowed {allowed})")
+            elif present:
+                raise ParameterError(f"muscle.{f.name} is a key of muscle.model = {' or '.join(models)}, not of "
+                                     f"muscle.model = {self.model}; remove it (or choose that model)")
         if self.eps_min >= self.eps_max:
             raise ParameterError(f"muscle.eps_min = {self.eps_min:g} must be below muscle.eps_max = {self.eps_max:g}")
-        if self.profile == "arc" and self.eps_max >= 1.0 - 2.0 / math.pi:
-            raise ParameterError(
-                f"muscle.eps_max = {self.eps_max:g} is outside the allowed range for profile 'arc': "
-                f"below 1 - 2/pi = {1 - 2 / math.pi:.4f}"
-            )
+        if self.model == "straight_fibre":
+            if self.profile == "arc" and self.eps_max >= 1.0 - 2.0 / math.pi:
+                raise ParameterError(
+                    f"muscle.eps_max = {self.eps_max:g} is outside the allowed range for profile 'arc': "
+                    f"below 1 - 2/pi = {1 - 2 / math.pi:.4f}"
+                )
+        elif self.model == "mckibben":
+            limit = max(0.0, 1.0 - 1.0 / (math.sqrt(3.0) * math.cos(self.braid_angle))) / self.end_factor
+            if self.eps_max > limit * (1.0 + 1e-9):
+                raise ParameterError(
+                    f"muscle.eps_max = {self.eps_max:g} is beyond the McKibben muscle's maximum contraction "
+                    f"(1 - 1/(sqrt(3) cos alpha0))/k = {limit:.6g} (muscle.braid_angle = {self.braid_angle / RAD_PER_DEG:.4g} deg, "
+                    f"muscle.end_factor = {self.end_factor:g}); allowed: eps_max <= {limit:.6g}")
+        elif self.model == "table":
+            curves = force_map_curves(self.map_pressure, self.map_contraction, self.map_force)
+            lo, hi = force_map_coverage(curves)
+            if self.eps_min < lo or self.eps_max > hi:
+                raise ParameterError(
+                    f"muscle.eps_min = {self.eps_min:g} and muscle.eps_max = {self.eps_max:g} must lie inside the "
+                    f"contraction range the force map covers with at least {MAP_MIN_CURVES} pulling pressure curves, "
+                    f"[{lo:g}, {hi:g}]")
+            # the count of curves in the fit changes only at a curve's ends: check there and between
+            cuts = sorted({self.eps_min, self.eps_max} | {x for c in curves for x in (c.lo, c.hi)
+                                                            if self.eps_min < x < self.eps_max})
+            for e in cuts + [0.5 * (u + v) for u, v in zip(cuts, cuts[1:])]:
+                if sum(w > 0.0 for w in force_map_weights(curves, e, self.eps_min, self.eps_max)) < MAP_MIN_CURVES:
+                    raise ParameterError(
+                        f"muscle.map_force: the map is too sparse: at contraction {e:.4g} fewer than {MAP_MIN_CURVES} "
+                        f"pressure curves pull; narrow muscle.eps_min/eps_max or add curves")
 
     @property
     def total_length(self) -> float:
-        return self.n_segments * self.segment_length
+        """Length of the muscle at zero contraction (straight fibre: n_seg · l0; the others: rest_length)."""
+        if self.model == "straight_fibre":
+            return self.n_segments * self.segment_length
+        return self.rest_length
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -224,11 +328,12 @@ class BrakeParams(_Section):
                     f"(got {len(v)} and {len(t)})"
                 )
             if any(b <= a for a, b in zip(v, v[1:])):
-                raise ParameterError(f"brake.map_voltage = {list(v)} must be strictly increasing")
+                raise ParameterError(f"brake.map_voltage = {excerpt(list(v))} must be strictly increasing")
             if any(b < a for a, b in zip(t, t[1:])):
-                raise ParameterError(f"brake.map_torque = {list(t)} must be non-decreasing")
+                raise ParameterError(f"brake.map_torque = {excerpt(list(t))} must be non-decreasing")
             if v[0] != 0.0 or abs(v[-1] - self.max_voltage) > 1e-12:
-                raise ParameterError(f"brake.map_voltage = {list(v)} must run from 0 to brake.max_voltage = {self.max_voltage:g} V")
+                raise ParameterError(f"brake.map_voltage = {excerpt(list(v))} must run from 0 to "
+                                     f"brake.max_voltage = {self.max_voltage:g} V")
 
     def yield_map(self) -> tuple[list[float], list[float]]:
         """(voltage, yield torque above T_off) points of the drive map; linear: two points."""
@@ -257,8 +362,8 @@ class ControllerParams(_Section):
 
     SECTION = "controller"
     sample_period: float = _p("s", 1e-5, 0.1, "control sample period (sample-and-hold)", open_lo=True)
-    law: str = _choice(("none", "energy", "constant", "onoff", "skyhook", "bangbang", "clipped", "gaussian", "remaining"),
-                       "brake law (model_spec §8, §10)")
+    # the registered brake laws (pamarm.control.registry), a live view: a law registered later is a choice too
+    law: str = _choice(LAW_NAMES, "brake law (model_spec §8, §10)")
     dissipation_section: float = _p("rad", 0.0, math.pi, "dissipation section theta_alpha", open_lo=True)
     denominator: str = _choice(("section", "remaining"), "denominator D of eq (13): theta_alpha, or the remaining angle")
     remaining_floor: float = _p("rad", 1e-6, 1.0, "floor delta of the remaining-angle denominator")
@@ -290,6 +395,11 @@ class TaskParams(_Section):
     initial_pressure: str = _choice(("hold", "zero"), "initial pressures: the controller's set for the initial angle, or zero")
 
 
+#: Fixed-step schemes (``sim.scheme``, docs/performance.md): ``midpoint`` is second order (the default,
+#: at one step per control period), ``euler`` the first-order semi-implicit Euler of earlier versions.
+SCHEMES = ("midpoint", "euler")
+
+
 @dataclass(frozen=True, kw_only=True)
 class SimParams(_Section):
     """Integration settings."""
@@ -298,6 +408,7 @@ class SimParams(_Section):
     dt: float = _p("s", 0.0, 0.01, "integration step", open_lo=True)
     duration: float = _p("s", 0.0, 3600.0, "simulated horizon after the step command", open_lo=True)
     integrator: str = _choice(("fixed", "reference"), "integration path")
+    scheme: str = _choice(SCHEMES, "fixed-step scheme: second-order midpoint (Moreau-Verlet), or the first-order semi-implicit Euler")
     reference_method: str = _choice(("Radau", "LSODA", "BDF"), "solve_ivp method of the reference integrator")
     reference_rtol: float = _p("", 1e-12, 1e-3, "relative tolerance of the reference integrator")
     settle_band: float = _p("rad", 1e-6, 1.0, "half-width of the settling band")
@@ -384,6 +495,7 @@ class Rig:
 
     def _check(self):
         s, c, t, a = self.sim, self.controller, self.task, self.arm
+        check_steps_per_sample(s.dt, c.sample_period)
         if s.dt > c.sample_period * (1 + 1e-12):
             raise ParameterError(
                 f"sim.dt = {s.dt:g} s is larger than controller.sample_period = {c.sample_period:g} s; "
@@ -403,8 +515,8 @@ class Rig:
             v = getattr(t, name)
             if not a.angle_min <= v <= a.angle_max:
                 raise ParameterError(
-                    f"task.{name} = {v / DEG:g} deg is outside the movable range "
-                    f"[{a.angle_min / DEG:g}, {a.angle_max / DEG:g}] deg"
+                    f"task.{name} = {v / RAD_PER_DEG:g} deg is outside the movable range "
+                    f"[{a.angle_min / RAD_PER_DEG:g}, {a.angle_max / RAD_PER_DEG:g}] deg"
                 )
         if self.safety.max_brake_command > self.brake.max_voltage + 1e-12:
             raise ParameterError(
@@ -413,7 +525,7 @@ class Rig:
             )
         if t.target <= t.initial_angle:
             raise ParameterError(
-                f"task.target = {t.target / DEG:g} deg must be above task.initial_angle = {t.initial_angle / DEG:g} deg: "
+                f"task.target = {t.target / RAD_PER_DEG:g} deg must be above task.initial_angle = {t.initial_angle / RAD_PER_DEG:g} deg: "
                 f"the task is an upward step (the paper's lift), and the brake laws' sections assume it"
             )
         periods = s.duration / c.sample_period
@@ -424,8 +536,8 @@ class Rig:
             )
         if c.dissipation_section > t.target - t.initial_angle + 1e-12:
             raise ParameterError(
-                f"controller.dissipation_section = {c.dissipation_section / DEG:g} deg is outside the allowed range "
-                f"(0, theta_d - theta_0 = {(t.target - t.initial_angle) / DEG:g}] deg"
+                f"controller.dissipation_section = {c.dissipation_section / RAD_PER_DEG:g} deg is outside the allowed range "
+                f"(0, theta_d - theta_0 = {(t.target - t.initial_angle) / RAD_PER_DEG:g}] deg"
             )
 
     # convenience -----------------------------------------------------------------------------
@@ -465,8 +577,20 @@ class Rig:
 
 
 def _printable(name: str) -> str:
-    """A key as typed, or quoted with escapes if it holds control characters (one-line messages)."""
-    return name if name.isprintable() else repr(name)
+    """A key as typed, or quoted with escapes if it holds control characters (one-line messages);
+    a long one is cut."""
+    return name if name.isprintable() and len(name) <= 60 else excerpt(name)
+
+
+def check_steps_per_sample(dt: float, sample_period: float) -> None:
+    """Refuse a step so small that a control sample would need more than
+    :data:`MAX_STEPS_PER_SAMPLE` steps (checked before any count is formed from the ratio)."""
+    if not dt * MAX_STEPS_PER_SAMPLE >= sample_period * (1 - 1e-12):
+        raise ParameterError(
+            f"sim.dt = {dt:g} s would take {sample_period / dt:.3g} steps per controller.sample_period = "
+            f"{sample_period:g} s; allowed: at most {MAX_STEPS_PER_SAMPLE:,} steps per sample "
+            f"(sim.dt >= {sample_period / MAX_STEPS_PER_SAMPLE:g} s)"
+        )
 
 
 def rig_from_dict(data: dict) -> Rig:
@@ -488,7 +612,8 @@ def rig_from_dict(data: dict) -> Rig:
         extra = sorted(set(table) - set(fields_))
         if extra:
             raise ParameterError(f"unknown key {name}.{_printable(extra[0])}; known keys of [{name}]: {', '.join(fields_)}")
-        absent = [k for k, f in fields_.items() if k not in table and not f.metadata.get("table")]
+        # a key with a default (a list table, a key of another muscle model) may be absent
+        absent = [k for k, f in fields_.items() if k not in table and f.default is dataclasses.MISSING]
         if absent:
             f = fields_[absent[0]]
             allowed = f"one of {', '.join(f.metadata['choices'])}" if "choices" in f.metadata else _fmt_range(f.metadata)
@@ -511,34 +636,44 @@ def parameter_info() -> list[dict]:
 def field_metadata(key: str, label: str | None = None) -> dict:
     """The metadata (unit, bounds or choices, doc) of ``section.key``; a :class:`ParameterError`
     naming ``label`` (default: the key) and the known sections or keys if there is none."""
-    label = key if label is None else label
+    label = printable(key if label is None else label, 120)
     if "." not in key:
         raise ParameterError(f"{label}: expected section.key, e.g. brake.coil_time_constant")
     section, name = key.split(".", 1)
     if section not in SECTIONS:
-        raise ParameterError(f"{label}: unknown section {section!r}; known: {', '.join(SECTIONS)}")
+        raise ParameterError(f"{label}: unknown section {excerpt(section)}; known: {', '.join(SECTIONS)}")
     fields_ = {f.name: f for f in dataclasses.fields(SECTIONS[section])}
     if name not in fields_:
-        raise ParameterError(f"{label}: unknown key {key}; known keys of [{section}]: {', '.join(fields_)}")
+        raise ParameterError(f"{label}: unknown key {section}.{_printable(name)}; known keys of [{section}]: "
+                             f"{', '.join(fields_)}")
     return fields_[name].metadata
 
 
 def coerce_override(key: str, text: str) -> Any:
-    """Parse the VALUE of ``--set section.key=VALUE`` into the field's type."""
+    """Parse the VALUE of ``--set section.key=VALUE`` into the field's type: a choice as given, an
+    integer field exactly (``sensors.seed=9223372036854775807``), a number in plain ASCII notation
+    (``1_0`` and full-width digits are refused, as TOML refuses them)."""
+    shown = f"--set {printable(key, 120)}={printable(text, 80)}"
     if "." not in key:
-        raise ParameterError(f"--set {key}={text}: expected section.key=value, e.g. brake.coil_time_constant=0.005")
+        raise ParameterError(f"{shown}: expected section.key=value, e.g. brake.coil_time_constant=0.005")
     meta = field_metadata(key, f"--set {key}")
     if "choices" in meta:
         return text
     if meta.get("table"):
         try:
-            return [float(v) for v in text.split(",") if v.strip()]
+            return [parse_float(v.strip()) for v in text.split(",") if v.strip()]
         except ValueError:
-            raise ParameterError(f"--set {key}={text}: expected comma-separated numbers ({meta['unit']})") from None
+            raise ParameterError(f"{shown}: expected comma-separated numbers ({meta['unit']})") from None
+    if meta.get("integer"):
+        try:
+            return parse_int(text)
+        except ValueError:
+            try:
+                return parse_float(text)  # 2.5, nan: the range check names what is allowed
+            except ValueError:
+                pass
+            raise ParameterError(f"{shown}: expected an integer in {_fmt_range(meta)}") from None
     try:
-        value = float(text)
+        return parse_float(text)
     except ValueError:
-        raise ParameterError(f"--set {key}={text}: expected a number in {_fmt_range(meta)}") from None
-    if meta.get("integer") and value.is_integer():
-        return int(value)
-    return value
+        raise ParameterError(f"{shown}: expected a number in {_fmt_range(meta)}") from None

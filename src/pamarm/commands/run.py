@@ -34,11 +34,12 @@ def add_parser(sub) -> None:
     add_rig_options(p)
     p.add_argument("--rate", type=_finite, metavar="HZ", help="control rate [Hz] (default: 1/controller.sample_period)")
     p.add_argument("--settle", type=_finite, default=0.0, metavar="S",
-                   help="hold the initial pressures this long before the step command (default 0)")
-    p.add_argument("--log", metavar="DIR", help="write run.csv, loop.csv (as the run goes), summary.json, config.toml "
-                                                "into DIR, which must be empty or new (see --overwrite)")
+                   help="hold the initial pressures this long before the step command [s] (default 0)")
+    p.add_argument("--out", "--log", dest="log", metavar="DIR",
+                   help="folder to write run.csv, loop.csv (as the run goes), summary.json and config.toml into, "
+                        "which must be empty or new (see --overwrite; --log is the former name)")
     p.add_argument("--overwrite", action="store_true",
-                   help="with --log: replace an earlier run's log in DIR (only pamarm run's own files are removed)")
+                   help="with --out: replace an earlier run's log in DIR (only pamarm run's own files are removed)")
     p.add_argument("--fault", metavar="KIND@S[:VALUE]",
                    help="sim backend only: the simulated rig injects a fault (dropout, nan, frozen, stale, crc, "
                         "delay, range, exit) S seconds after the step")
@@ -46,6 +47,8 @@ def add_parser(sub) -> None:
                    help="request real-time (SCHED_FIFO) scheduling for the loop and the simulated rig (Linux, needs "
                         "CAP_SYS_NICE); if refused, say so on stderr and run without it")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.add_argument("--quiet", action="store_true",
+                   help="no console line, notices or warnings on stderr (errors and the safe-state reason still)")
     p.set_defaults(func=run)
 
 
@@ -69,7 +72,7 @@ def rig_for_run(args, host: bool = True):
 
 class SlowStart:
     """Says on ``stream`` what a slow preparation is doing: nothing if it takes less than
-    ``after`` seconds, else one line when that time has passed and one when it is done."""
+    ``after`` seconds (None: never), else one line when that time has passed and one when it is done."""
 
     def __init__(self, what: str, stream=None, after: float = SLOW_START_NOTICE, prog: str = "pamarm"):
         self.what = what
@@ -89,13 +92,15 @@ class SlowStart:
     def __enter__(self):
         self.done = False
         self.start = time.monotonic()
-        self._timer = threading.Timer(self.after, self._say)
-        self._timer.daemon = True
-        self._timer.start()
+        self._timer = threading.Timer(self.after, self._say) if self.after is not None else None  # None: silent
+        if self._timer is not None:
+            self._timer.daemon = True
+            self._timer.start()
         return self
 
     def __exit__(self, exc_type, *rest):
-        self._timer.cancel()
+        if self._timer is not None:
+            self._timer.cancel()
         with self._lock:
             self.done = True
             if self.said and exc_type is None:
@@ -107,8 +112,14 @@ PREPARE_WHAT = ("compiling the controller and the simulated rig before contactin
                 "install compiles them, 10-30 s; later runs load them from the cache)")
 
 
-def _warn(text: str) -> None:
-    sys.stderr.write(f"pamarm: warning: {text}\n")
+def _warn(args, text: str) -> None:
+    if not args.quiet:
+        sys.stderr.write(f"pamarm: warning: {text}\n")
+
+
+def _notice(args, line: str) -> None:
+    if not args.quiet:
+        sys.stderr.write(f"pamarm: {line}\n")
 
 
 def run(args) -> int:
@@ -140,29 +151,29 @@ def _run(args, signals) -> int:
     if not (math.isfinite(args.settle) and 0.0 <= args.settle <= 3600.0):
         raise ParameterError(f"--settle {args.settle:g}: must be in [0, 3600] s")
     if args.overwrite and not args.log:
-        raise ParameterError("--overwrite: only with --log DIR")
+        raise ParameterError("--overwrite: only with --out DIR")
     fault = Fault.parse(args.fault) if args.fault else None
     backend = open_backend(args.backend, rig, fault=fault, pre_step=args.settle)
     log_dir = prepare_log_dir(args.log, args.overwrite) if args.log else None
     period = rig.controller.sample_period
     for text in budget_warnings(rig, period):
-        _warn(text)
+        _warn(args, text)
     realtime = None
     if args.realtime:
         refused = request_realtime()
         realtime = refused is None
         if refused:
-            _warn(f"{refused}; running without it")
+            _warn(args, f"{refused}; running without it")
     command = ["pamarm", *sys.argv[1:]]
     law = args.controller or rig.controller.law
     # everything compiled (or loaded from the cache) before the handshake's clock starts
-    with SlowStart(PREPARE_WHAT):
+    with SlowStart(PREPARE_WHAT, after=None if args.quiet else SLOW_START_NOTICE):
         controllers = prepare_controllers(rig, args.controller)
         backend.prepare(period)
     log = None
     log_failed = False
     try:
-        backend.open(period, rig.safety.command_timeout, notify=lambda line: sys.stderr.write(f"pamarm: {line}\n"))
+        backend.open(period, rig.safety.command_timeout, notify=lambda line: _notice(args, line))
     except RigError as exc:  # not reached or refused: nothing was commanded (the STOP below leaves it idle)
         backend.close()
         sys.stderr.write(f"pamarm: error: {exc}\n")
@@ -183,7 +194,7 @@ def _run(args, signals) -> int:
                 "hold_pressures_kpa": [round(float(p) / 1e3, 3) for p in setup.p_initial],
                 "step_pressures_kpa": [round(float(p) / 1e3, 3) for p in setup.p_target],
                 "rig_sha256": rig_hash(rig), "command": json.dumps(command)})
-        progress = console_progress() if sys.stderr.isatty() else None
+        progress = console_progress() if sys.stderr.isatty() and not args.quiet else None
         report = run_loop(rig, backend, law=args.controller, settle=args.settle, log=log, progress=progress,
                           signals=signals, controllers=controllers)
     finally:
@@ -208,7 +219,7 @@ def _run(args, signals) -> int:
             with open(log_dir / "run.csv", "a", encoding="utf-8") as fh:
                 fh.write(f"# summary: {json.dumps(s)}\n")
         except OSError as exc:
-            raise OutputError(f"--log {untrusted(str(log_dir / 'run.csv'))}: cannot be written "
+            raise OutputError(f"--out {untrusted(str(log_dir / 'run.csv'))}: cannot be written "
                               f"({exc.strerror or exc})") from None
         atomic_write_text(log_dir / "summary.json", json.dumps(s, indent=2) + "\n")
     if args.json:

@@ -20,22 +20,20 @@ in Pa.
 
 from __future__ import annotations
 
-import csv
-import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from pamarm._files import read_text_file
+from pamarm._files import CSV_FILE_LIMIT, read_text_file
+from pamarm._text import printable
+from pamarm.io.csvtable import read_numeric_table
 from pamarm.params import PamarmError
 from pamarm.sim import signals as S
 
 #: CSV column name -> (internal signal name, factor from the CSV unit to SI)
 KNOWN_COLUMNS: dict[str, tuple[str, float]] = {s[2]: (s[0], 1.0 / s[3]) for s in S.SIGNALS}
 REQUIRED_COLUMNS = ("time_s", "theta_deg")
-_META = re.compile(r"^#\s*([A-Za-z0-9_.\- ]+?)\s*[:=]\s*(.*?)\s*$")
 
 
 class MeasuredRunError(PamarmError, ValueError):
@@ -73,89 +71,51 @@ class MeasuredRun:
                            dict(self.metadata))
 
 
-def _read_text(path: Path) -> str:
-    return read_text_file(path, str(path), "CSV file", MeasuredRunError, encoding="utf-8-sig")
+def _read_text(path: Path, limit: int) -> str:
+    return read_text_file(path, printable(str(path), 200), "CSV file", MeasuredRunError, encoding="utf-8-sig",
+                          limit=limit, limit_hint="--max-input-mb raises it")
 
 
 def _known_list() -> str:
     return ", ".join(KNOWN_COLUMNS)
 
 
-def load_measured_run(path: str | Path) -> MeasuredRun:
-    """Read and validate a measured-run CSV (format in the module docstring and the README).
+def load_measured_run(path: str | Path, *, limit: int = CSV_FILE_LIMIT) -> MeasuredRun:
+    """Read and validate a measured-run CSV (format in the module docstring and the README) of at
+    most ``limit`` bytes.
 
     Raises :class:`MeasuredRunError` with a one-line message naming the file, the line, the column
     and the value at fault.
     """
     p = Path(path)
-    text = _read_text(p)
-    metadata: dict[str, str] = {}
-    header: list[str] | None = None
-    header_line = 0
-    rows: list[list[float]] = []
-    lines = text.splitlines()
-    for lineno, line in enumerate(lines, start=1):
-        stripped = line.strip()
-        if not stripped:
-            continue
-        if stripped.startswith("#"):
-            m = _META.match(stripped)
-            if m:
-                metadata[m.group(1).strip()] = m.group(2)
-            continue
-        try:
-            cells = [c.strip() for c in next(csv.reader([line]))]
-        except csv.Error as exc:  # e.g. a field longer than the csv module's limit
-            raise MeasuredRunError(f"{p}:{lineno}: not a valid CSV line ({exc})") from None
-        if header is None:
-            header, header_line = cells, lineno
-            seen: set[str] = set()
-            for name in header:
-                if name == "":
-                    raise MeasuredRunError(f"{p}:{lineno}: the header has an empty column name")
-                if name not in KNOWN_COLUMNS:
-                    raise MeasuredRunError(f"{p}:{lineno}: unknown column {name!r}; known columns: {_known_list()}")
-                if name in seen:
-                    raise MeasuredRunError(f"{p}:{lineno}: column {name!r} appears twice in the header")
-                seen.add(name)
-            for name in REQUIRED_COLUMNS:
-                if name not in seen:
-                    raise MeasuredRunError(f"{p}:{lineno}: the required column {name!r} is missing "
-                                           f"(required: {', '.join(REQUIRED_COLUMNS)})")
-            time_col = header.index("time_s")
-            continue
-        if len(cells) != len(header):
-            raise MeasuredRunError(f"{p}:{lineno}: expected {len(header)} values (one per header column), "
-                                   f"got {len(cells)}")
-        values = []
-        for name, cell in zip(header, cells):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise MeasuredRunError(f"{p}:{lineno}: column {name}: {cell!r} is not a number") from None
-            if not math.isfinite(v):
-                raise MeasuredRunError(f"{p}:{lineno}: column {name}: {cell!r} is not finite")
-            values.append(v)
-        rows.append(values)
-        if len(rows) > 1:
-            t, t_prev = values[time_col], rows[-2][time_col]
-            if not t > t_prev:
-                raise MeasuredRunError(f"{p}:{lineno}: column time_s: {cell_text(t)} s does not increase "
-                                       f"(previous sample {cell_text(t_prev)} s); time must be strictly increasing")
-    if header is None:
-        raise MeasuredRunError(f"{p}: no header line (expected columns such as {', '.join(REQUIRED_COLUMNS)})")
-    if not rows:
-        raise MeasuredRunError(f"{p}:{header_line}: the header is not followed by any data")
-    data = np.array(rows, dtype=float)
-    time = data[:, header.index("time_s")]
+    text = _read_text(p, limit)
+    where = printable(str(p), 200)
+
+    def check_header(header: list[str], lineno: int) -> None:
+        for name in REQUIRED_COLUMNS:
+            if name not in header:
+                raise MeasuredRunError(f"{where}:{lineno}: the required column {name!r} is missing "
+                                       f"(required: {', '.join(REQUIRED_COLUMNS)})")
+
+    table = read_numeric_table(text, where, MeasuredRunError, KNOWN_COLUMNS, known_list=_known_list,
+                               check_header=check_header,
+                               header_hint=f"expected columns such as {', '.join(REQUIRED_COLUMNS)}")
+    del text
+    header, data = table.header, table.data
+    time = table.column("time_s")
+    bad = np.flatnonzero(np.diff(time) <= 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise MeasuredRunError(f"{where}:{int(table.lines[i])}: column time_s: {cell_text(time[i])} s does not increase "
+                               f"(previous sample {cell_text(time[i - 1])} s); time must be strictly increasing")
     if np.count_nonzero(time >= 0.0) < 2:
-        raise MeasuredRunError(f"{p}: fewer than two samples at or after time 0 (the step command); "
+        raise MeasuredRunError(f"{where}: fewer than two samples at or after time 0 (the step command); "
                                f"time runs from {cell_text(time[0])} to {cell_text(time[-1])} s")
     columns = {}
     for j, name in enumerate(header):
         signal, factor = KNOWN_COLUMNS[name]
         columns[signal] = data[:, j] * factor
-    return MeasuredRun(time=columns["time"], columns=columns, source=str(p), metadata=metadata)
+    return MeasuredRun(time=columns["time"], columns=columns, source=str(p), metadata=table.metadata)
 
 
 def cell_text(v: float) -> str:

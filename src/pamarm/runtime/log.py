@@ -42,7 +42,7 @@ _OWN_TEMP = re.compile(r"^\.(run\.csv|loop\.csv|summary\.json|config\.toml)\..*\
 
 
 def prepare_log_dir(path: str | Path, overwrite: bool = False) -> Path:
-    """The ``--log`` folder, created if needed. A folder that is not empty is refused (an earlier
+    """The ``--out`` (``--log``) folder, created if needed. A folder that is not empty is refused (an earlier
     run's ``summary.json`` must never sit beside a new ``run.csv``) unless ``overwrite``, which
     first removes an earlier run's files; a folder holding anything else is refused either way,
     so that ``--overwrite`` never deletes a file ``pamarm run`` did not write."""
@@ -51,21 +51,23 @@ def prepare_log_dir(path: str | Path, overwrite: bool = False) -> Path:
     try:
         p.mkdir(parents=True, exist_ok=True)
         entries = sorted(os.listdir(p))
+    except (FileExistsError, NotADirectoryError):
+        raise OutputError(f"--out {shown}: exists and is not a directory") from None
     except OSError as exc:
-        raise OutputError(f"--log {shown}: cannot create the directory ({exc.strerror or exc})") from None
+        raise OutputError(f"--out {shown}: cannot create the directory ({exc.strerror or exc})") from None
     if not os.access(p, os.W_OK):
-        raise OutputError(f"--log {shown}: the directory is not writable")
+        raise OutputError(f"--out {shown}: the directory is not writable")
     if not entries:
         return p
     names = ", ".join(untrusted(e, 40) for e in entries[:5]) + (", ..." if len(entries) > 5 else "")
     if not overwrite:
-        raise OutputError(f"--log {shown}: the folder is not empty (it holds {names}); give --overwrite to replace "
+        raise OutputError(f"--out {shown}: the folder is not empty (it holds {names}); pass --overwrite to replace "
                           f"an earlier run's log there, or choose another folder")
     foreign = [e for e in entries if not ((e in RUN_FILES and (p / e).is_file() and not (p / e).is_symlink())
                                           or _OWN_TEMP.match(e))]
     if foreign:
         listed = ", ".join(untrusted(e, 40) for e in foreign[:5]) + (", ..." if len(foreign) > 5 else "")
-        raise OutputError(f"--log {shown}: --overwrite replaces only an earlier run's log ({', '.join(RUN_FILES)}), "
+        raise OutputError(f"--out {shown}: --overwrite replaces only an earlier run's log ({', '.join(RUN_FILES)}), "
                           f"and the folder also holds {listed}; choose another folder")
     for e in entries:
         try:
@@ -73,7 +75,7 @@ def prepare_log_dir(path: str | Path, overwrite: bool = False) -> Path:
         except FileNotFoundError:
             pass
         except OSError as exc:
-            raise OutputError(f"--log {shown}: cannot remove the earlier {untrusted(e, 40)} "
+            raise OutputError(f"--out {shown}: cannot remove the earlier {untrusted(e, 40)} "
                               f"({exc.strerror or exc})") from None
     return p
 
@@ -86,7 +88,7 @@ class _Stream:
         try:
             self.fh = open(path, "w", encoding="utf-8", buffering=1 << 16)
         except OSError as exc:
-            raise OutputError(f"--log {untrusted(str(path))}: cannot be written ({exc.strerror or exc})") from None
+            raise OutputError(f"--out {untrusted(str(path))}: cannot be written ({exc.strerror or exc})") from None
         self.pending: list[str] = []
 
     def add(self, line: str) -> None:
@@ -99,7 +101,7 @@ class _Stream:
                 self.pending.clear()
             self.fh.flush()
         except OSError as exc:
-            raise OutputError(f"--log {untrusted(str(self.path))}: cannot be written ({exc.strerror or exc})") from None
+            raise OutputError(f"--out {untrusted(str(self.path))}: cannot be written ({exc.strerror or exc})") from None
 
     def close(self) -> None:
         try:

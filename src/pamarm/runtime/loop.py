@@ -42,16 +42,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pamarm import metrics as M
-from pamarm.control.laws import OUT_ACTIVE, OUT_ELASTIC, OUT_KINETIC, OUT_TORQUE, BrakeController
-from pamarm.models.sensors import (
-    FRAME_ANGLE,
-    FRAME_FORCE_EXTENSOR,
-    FRAME_FORCE_FLEXOR,
-    FRAME_PRESSURE_EXTENSOR,
-    FRAME_PRESSURE_FLEXOR,
-    FRAME_SIZE,
-    FRAME_VELOCITY,
-)
+from pamarm.control.laws import BrakeController
+from pamarm.models.sensors import Frame
 from pamarm.params import Rig
 from pamarm.runtime import protocol as P
 from pamarm.runtime.interface import FrameError, RigBackend, TransportError
@@ -232,8 +224,9 @@ def prepare_controllers(rig: Rig, law: str | None = None) -> Controllers:
 
     setup = Setup(rig, law)
     tgt = setup.pressure.target
-    brake = BrakeController(rig, tgt.area_slope_flexor, tgt.area_slope_extensor, setup.law)
-    brake.step(np.zeros(FRAME_SIZE))
+    brake = BrakeController(rig, tgt.area_slope_flexor, tgt.area_slope_extensor, setup.law,
+                            tgt.resistance_slope_flexor, tgt.resistance_slope_extensor)
+    brake.step(Frame(0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     brake.reset()
     return Controllers(setup, brake)
 
@@ -284,7 +277,6 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
     seqs = np.zeros(total, dtype=np.int64)
     release = np.zeros(total)
     compute = np.zeros(total)
-    vector = np.zeros(FRAME_SIZE)
     initial = (pressure.initial.flexor, pressure.initial.extensor)
 
     safe_reason = None
@@ -421,20 +413,17 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                 late_frames += 1
                 note_late(t_run, f"sequence {k} read {lateness * 1e3:.3g} ms after its due time")
             try:
-                vector[FRAME_ANGLE] = frame.angle
                 if use_rig_velocity:
-                    vector[FRAME_VELOCITY] = frame.velocity
+                    velocity = frame.velocity
                 elif math.isnan(previous_angle):
-                    vector[FRAME_VELOCITY] = 0.0
+                    velocity = 0.0
                 else:  # backward difference of the encoder, as the simulation's "difference" sensor
-                    vector[FRAME_VELOCITY] = (frame.angle - previous_angle) / (period * (k - previous_seq))
+                    velocity = (frame.angle - previous_angle) / (period * (k - previous_seq))
                 previous_angle = frame.angle
-                vector[FRAME_FORCE_FLEXOR] = frame.force_flexor
-                vector[FRAME_FORCE_EXTENSOR] = frame.force_extensor
-                vector[FRAME_PRESSURE_FLEXOR] = frame.pressure_flexor
-                vector[FRAME_PRESSURE_EXTENSOR] = frame.pressure_extensor
+                sensed = Frame(frame.angle, velocity, frame.force_flexor, frame.force_extensor, frame.pressure_flexor,
+                               frame.pressure_extensor)
                 p1, p2 = pressure.command(t_run)
-                volts = brake.step(vector)
+                volts = brake.step(sensed)
                 cmd = limiter.limit(p1, p2, volts)
             except Exception as exc:  # the controller failed: never let it take the loop down
                 trip(f"controller error: {type(exc).__name__}: {exc}", time.monotonic())
@@ -453,9 +442,9 @@ def run_loop(rig: Rig, backend: RigBackend, *, law: str | None = None, settle: f
                 misses_in_row = 0
             out = brake.output
             row = data[n]
-            row[:] = (t_run, frame.angle, vector[FRAME_VELOCITY], frame.pressure_flexor, frame.pressure_extensor,
+            row[:] = (t_run, frame.angle, sensed.velocity, frame.pressure_flexor, frame.pressure_extensor,
                       cmd.p_flexor, cmd.p_extensor, frame.force_flexor, frame.force_extensor, cmd.brake,
-                      out[OUT_TORQUE], out[OUT_ELASTIC], out[OUT_KINETIC] + out[OUT_ELASTIC], out[OUT_ACTIVE],
+                      out.torque, out.elastic_energy, out.kinetic_energy + out.elastic_energy, out.active,
                       frame.angle)
             if log is not None:
                 log.row(row, (k, t_run, now, lateness * 1e6, (now - release[n - 1]) * 1e6 if n else period * 1e6,

@@ -9,11 +9,11 @@ import platform
 from dataclasses import dataclass
 
 from pamarm.sim.signals import SIGNALS
-from pamarm.study.document import Document
+from pamarm.study.document import Document, Literal
 from pamarm.study.sensitivity import QUANTITIES, SELECTIONS, elasticity, quantity_label
 from pamarm.study.section import PAPER_CASES_DEG
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 
 #: Columns of the per-case tables: (header, metric key or special, format). The same cells are in
 #: ``sweep.csv`` at full precision.
@@ -93,6 +93,21 @@ def case_row(sweep, selection, i: int) -> list[str]:
     return [_fmt(values[key], fmt) for _, key, fmt in CASE_COLUMNS]
 
 
+def _muscle_assumption(rig) -> str:
+    """The report's line on the muscle model (docs/muscles.md)."""
+    m = rig.muscle
+    if m.model == "mckibben":
+        return (f"The muscles are braided McKibben muscles, not the paper's straight-fibre ones: Chou–Hannaford's force "
+                f"with the Tondu–Lopez factor k = {m.end_factor:g} and a bladder term, the chamber volume from virtual "
+                f"work (docs/muscles.md).")
+    if m.model == "table":
+        return (f"The muscles are given by a measured force map ({len(m.map_force)} points), not the paper's "
+                f"straight-fibre model: fitted per contraction as F = a(eps) P - b(eps), the chamber volume from "
+                f"virtual work (docs/muscles.md).")
+    return ("The paper's static muscle model (mechanical equilibrium model) is not public: it is reconstructed "
+            "(arc-shaped bulges, hoop-only rubber strain, virtual work), see the model specification.")
+
+
 def _param_value(rig, key):
     section, name = key.split(".", 1)
     obj = getattr(rig, section)
@@ -104,7 +119,7 @@ def build_report(inp: ReportInputs) -> Document:
     rig, sweep, sel = inp.rig, inp.sweep, inp.selection
     t = rig.task
     doc = Document("Reproducing Tomori, Midorikawa & Nakamura (2013) with pamarm")
-    paper = (abs(t.target / DEG - 60) < 1e-9 and abs(t.stiffness * DEG - 0.1) < 1e-9 and abs(t.load - 9.6) < 1e-9)
+    paper = (abs(t.target / RAD_PER_DEG - 60) < 1e-9 and abs(t.stiffness * RAD_PER_DEG - 0.1) < 1e-9 and abs(t.load - 9.6) < 1e-9)
     verdicts = {c.verdict for c in inp.claims}
     doc.para(
         "H. Tomori, Y. Midorikawa, T. Nakamura, \"Vibration control of an artificial muscle manipulator with a "
@@ -119,10 +134,10 @@ def build_report(inp: ReportInputs) -> Document:
 
     doc.heading("Conditions")
     doc.table(["quantity", "value", "paper"], [
-        ["desired angle theta_d", f"{t.target / DEG:g} deg", "60 deg"],
-        ["joint stiffness", f"{t.stiffness * DEG:g} N m/deg", "0.1 N m/deg"],
+        ["desired angle theta_d", f"{t.target / RAD_PER_DEG:g} deg", "60 deg"],
+        ["joint stiffness", f"{t.stiffness * RAD_PER_DEG:g} N m/deg", "0.1 N m/deg"],
         ["load at the link tip", f"{t.load:g} N", "9.6 N"],
-        ["initial angle (at rest, hanging = 0)", f"{t.initial_angle / DEG:g} deg", "0 deg"],
+        ["initial angle (at rest, hanging = 0)", f"{t.initial_angle / RAD_PER_DEG:g} deg", "0 deg"],
         ["horizon after the step command", f"{rig.sim.duration:g} s", "6 s (Figs 8, 10)"],
         ["theta_alpha sweep", f"{sweep.angles_deg.min():g}–{sweep.angles_deg.max():g} deg, "
                               f"{len(sweep.cases)} cases", "0–50 deg (Fig 9)"],
@@ -170,8 +185,9 @@ def build_report(inp: ReportInputs) -> Document:
         m = inp.measured
         meta = "; ".join(f"{k}: {v}" for k, v in m.metadata.items()) or "none"
         csv_names = {s[0]: s[2] for s in SIGNALS}
-        doc.para(f"Source `{m.source}`: {len(m)} samples from {m.time[0]:g} to {m.time[-1]:g} s, columns "
-                 f"{', '.join('`' + csv_names[k] + '`' for k in m.columns)}. Metadata: {meta}.")
+        # the path and the metadata are the user's text: never markup (a <script> stays text)
+        doc.para(["Source ", Literal(m.source), f": {len(m)} samples from {m.time[0]:g} to {m.time[-1]:g} s, columns "
+                  f"{', '.join('`' + csv_names[k] + '`' for k in m.columns)}. Metadata: ", Literal(meta), "."])
         mm = inp.measured_metrics
         sim = inp.model_window_metrics or {}
         window = f", over 0-{inp.window_end_s:.2f} s" if inp.window_end_s is not None else ""
@@ -214,15 +230,16 @@ def build_report(inp: ReportInputs) -> Document:
 
     doc.heading("Assumptions the result depends on")
     doc.bullets([
-        "The paper's static muscle model (mechanical equilibrium model) is not public: it is reconstructed "
-        "(arc-shaped bulges, hoop-only rubber strain, virtual work), see the model specification.",
+        _muscle_assumption(rig),
         "The pneumatic, damping and brake-lag constants are not in the paper: they are assumed, and the sonic "
         "conductance is calibrated so that the no-brake overshoot is about 10 deg. Fig 8 therefore matches the "
         "paper's no-brake ceiling by construction, not as independent evidence.",
         "The paper's link inertia (4.8e-6 kg m²) is implausible; the plant and W_k use "
         f"I = I_G + M2 l'G² + m_L l² = {rig.inertia:.4f} kg m².",
-        "Eq (13)'s denominator is read as theta_alpha (constant) and W_e uses the loaded muscle's K_i = Ka_i P_i "
-        "with Ka_i at the target contraction; F_L is the full gravity torque over r.",
+        "Eq (13)'s denominator is read as theta_alpha (constant) and W_e uses the loaded muscle's "
+        + ("K_i = Ka_i P_i with Ka_i" if rig.muscle.model == "straight_fibre" else
+           "own stiffness K_i = Ka_i P_i - kb_i with Ka_i and kb_i")
+        + " at the target contraction; F_L is the full gravity torque over r.",
         "The brake map is linear from 0–5 V to T_off … T_max; coil lag is first order; torque is speed-independent.",
     ])
     rows = []
@@ -234,9 +251,9 @@ def build_report(inp: ReportInputs) -> Document:
     doc.heading("Provenance")
     doc.table(["item", "value"], [
         ["package", f"pamarm {inp.version}"],
-        ["rig file", f"`{inp.rig_source}`"],
+        ["rig file", Literal(inp.rig_source)],
         ["rig SHA-256 (canonical TOML, `config.toml` here)", f"`{inp.rig_sha256}`"],
-        ["command line", "`" + " ".join(inp.command) + "`"],
+        ["command line", Literal(" ".join(inp.command))],
         ["generated (UTC)", inp.generated_utc],
         ["Python, platform", f"{platform.python_version()}, {platform.system()} {platform.machine()}"],
         ["run time", f"{inp.seconds:.1f} s"],

@@ -1,7 +1,8 @@
 """``pamarm reproduce``: the paper's whole study in one call, written into one folder.
 
-Everything is computed first and written last, each file atomically, so a failure part-way leaves
-no half-written file and no mix of old and new figures from different runs.
+Everything is computed first and written last, into a staging folder that replaces the output
+folder's files as a whole (:class:`pamarm._files.OutputFolder`): a failure, a kill or a full disk
+part-way leaves the previous set of files, never a mix of old and new figures from different runs.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import pamarm
+from pamarm._version import __version__
 from pamarm.figures import fig8_angle_cases, fig9_sweep, fig10_comparison, fig11_energy, figure_png
 from pamarm.io.config import rig_hash, rig_to_toml
-from pamarm.io.output import atomic_write_bytes, atomic_write_text, prepare_dir
+from pamarm._files import OutputFolder
 from pamarm.params import Rig
 from pamarm.sim.engine import simulate
 from pamarm.study import claims as C
@@ -25,8 +26,8 @@ from pamarm.study.selection import Weights, select_from_sweep
 from pamarm.study.sensitivity import (DEFAULT_VARIANTS, QUANTITIES, SELECTIONS, elasticity, quantity_label,
                                      run_sensitivity, study_quantities)
 from pamarm.study.section import PAPER_CASES_DEG, PAPER_CHOICE_DEG, PAPER_SWEEP_DEG, case_rig, run_sweep, sweep_csv
+from pamarm.units import RAD_PER_DEG
 
-DEG = math.pi / 180.0
 FILES = ("fig8.png", "fig9.png", "fig10.png", "fig11.png", "sweep.csv", "sensitivity.csv", "report.md",
          "report.html", "config.toml")
 
@@ -79,11 +80,31 @@ def sensitivity_summary(variants, choice_deg: float = PAPER_CHOICE_DEG) -> str:
 
 def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None, sensitivity: bool = True,
               variants=DEFAULT_VARIANTS, rig_source: str = "built-in rig tomori2013", command: list[str] | None = None,
-              progress: Callable[[str], None] | None = None, angles_deg=PAPER_SWEEP_DEG) -> Reproduction:
-    """Run the study on ``rig`` and write :data:`FILES` into ``out_dir``."""
+              progress: Callable[[str], None] | None = None, angles_deg=PAPER_SWEEP_DEG, overwrite: bool = False,
+              label: str | None = None, overwrite_label: str = "--overwrite",
+              before: Callable[[], None] | None = None) -> Reproduction:
+    """Run the study on ``rig`` and write :data:`FILES` into ``out_dir`` (as a whole; the folder is
+    locked and checked before the study starts; an earlier output there is replaced only with
+    ``overwrite``). ``before`` is called once the folder is open, before the study (the command
+    line loads or compiles the kernel there, after a bad ``--out`` has been refused)."""
+    start = _time.perf_counter()
+    with OutputFolder(out_dir, FILES, command=command, overwrite=overwrite, label=label,
+                      overwrite_label=overwrite_label) as folder:
+        if before is not None:
+            before()
+        rep = _reproduce(rig, folder, weights=weights, measured=measured, sensitivity=sensitivity, variants=variants,
+                         rig_source=rig_source, command=command, progress=progress, angles_deg=angles_deg)
+    rep.seconds = _time.perf_counter() - start
+    if progress:
+        progress(f"done in {rep.seconds:.1f} s: {len(rep.files)} files in {rep.out_dir}")
+    return rep
+
+
+def _reproduce(rig: Rig, folder: OutputFolder, *, weights, measured, sensitivity, variants, rig_source, command,
+               progress, angles_deg) -> Reproduction:
     start = _time.perf_counter()
     say = progress or (lambda _msg: None)
-    out = prepare_dir(out_dir)
+    out = folder.path
     choice = float(PAPER_CHOICE_DEG)
     keep = (0.0, *map(float, PAPER_CASES_DEG))
     say(f"sweep: theta_alpha 0-{max(angles_deg)} deg (the first run compiles or loads the kernel)")
@@ -111,7 +132,7 @@ def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None,
 
     say("figures: fig8-fig11")
     t = rig.task
-    conditions = (f"theta_d = {t.target / DEG:g} deg, stiffness {t.stiffness * DEG:g} N m/deg, "
+    conditions = (f"theta_d = {t.target / RAD_PER_DEG:g} deg, stiffness {t.stiffness * RAD_PER_DEG:g} N m/deg, "
                   f"load {t.load:g} N")
     fig8_runs = {a: runs[a] for a in sorted(runs) if a in keep}
     figures = {
@@ -143,7 +164,7 @@ def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None,
     inputs = ReportInputs(
         rig=rig, rig_source=rig_source, rig_sha256=rig_hash(rig), sweep=sweep, selection=selection, claims=claims,
         variants=found, figures=figures, measured=measured, measured_metrics=mm,
-        command=command or ["pamarm", "reproduce"], version=pamarm.__version__,
+        command=command or ["pamarm", "reproduce"], version=__version__,
         generated_utc=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
         seconds=_time.perf_counter() - start, choice_deg=choice, baseline_quantities=baseline_q,
         sensitivity_summary=sensitivity_summary(found, choice),
@@ -154,14 +175,13 @@ def reproduce(rig: Rig, out_dir: str | Path, *, weights: Weights, measured=None,
 
     written = []
     for name, (png, _) in figures.items():
-        atomic_write_bytes(out / name, png)
+        folder.file(name).write_bytes(png)
         written.append(out / name)
     for name, text in (("sweep.csv", sweep_text), ("sensitivity.csv", sens_text), ("report.md", doc.markdown()),
                        ("report.html", doc.html()), ("config.toml", rig_to_toml(rig))):
-        atomic_write_text(out / name, text)
+        folder.file(name).write_text(text, encoding="utf-8")
         written.append(out / name)
     seconds = _time.perf_counter() - start
-    say(f"done in {seconds:.1f} s: {len(written)} files in {out}")
     return Reproduction(out, written, sweep, selection, claims, found, seconds)
 
 def selected_summary(rep: Reproduction) -> str:
