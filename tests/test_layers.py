@@ -21,7 +21,8 @@ LAYERS = (
     ("simulation", ("pamarm.sim", "pamarm.cost")),
     ("input and output", ("pamarm.io",)),
     ("figures", ("pamarm.plotting", "pamarm.figures", "pamarm._display")),
-    ("studies and runtime", ("pamarm.study", "pamarm.runtime", "pamarm._progress", "pamarm.results")),
+    ("studies and runtime", ("pamarm.study", "pamarm.runtime", "pamarm._progress", "pamarm.results", "pamarm.envs",
+                             "pamarm.interop")),
     # the faces: the command line, the Python API (the package itself), the explorer
     ("commands and the API", ("pamarm", "pamarm.commands", "pamarm.cli", "pamarm.__main__", "pamarm.api",
                               "pamarm.explore")),
