@@ -36,23 +36,11 @@ from gymnasium import spaces
 
 from pamarm.envs.core import OBSERVATION_NAMES, ArmBatch, observation_bounds, observation_scales
 from pamarm.errors import ParameterError
+from pamarm.io.rigs import resolve_rig
 
 OBSERVATION_KINDS = ("box", "dict")
 #: the plant's status codes by name (:class:`pamarm.sim.status.Status`)
 STATUS_NAMES = ("ok", "nonfinite", "pressure", "angle")
-
-
-def resolve_rig(rig, overrides=None):
-    """A :class:`~pamarm.params.Rig` from a rig, a rig file or folder, a shipped rig's name or None
-    (the paper's), with ``overrides`` (SI values by ``section.key``)."""
-    from pamarm.io.config import load_rig, overrides_from_mapping
-    from pamarm.params import Rig
-
-    if isinstance(rig, Rig):
-        return rig.replace(**overrides_from_mapping(overrides)) if overrides else rig
-    if rig is not None and not isinstance(rig, str) and not hasattr(rig, "__fspath__"):
-        raise ParameterError(f"rig = {rig!r}: expected a Rig, the path of a rig file or a shipped rig's name")
-    return load_rig(rig, dict(overrides) if overrides else None)
 
 
 def _weight(name: str, value) -> float:

@@ -15,9 +15,10 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from pamarm.envs.arm import _weight, action_space, observation_space, resolve_rig, scaled_observation
+from pamarm.envs.arm import _weight, action_space, observation_space, scaled_observation
 from pamarm.envs.core import ArmBatch, observation_bounds, observation_scales
 from pamarm.errors import ParameterError
+from pamarm.io.rigs import resolve_rig
 
 
 class ArmVectorEnv(VectorEnv):
