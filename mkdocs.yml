@@ -81,6 +81,8 @@ nav:
       - Brake laws: laws.md
       - Sweeps and Monte Carlo: sweeps.md
       - The interactive explorer: explore.md
+      - Gymnasium environments: envs.md
+      - python-control models: control.md
   - Commands:
       - The command line: cli.md
       - Command reference: reference/commands.md
