@@ -20,8 +20,6 @@ sample; a ``fresh`` row (just reset by the caller) is only sensed.
 
 from __future__ import annotations
 
-import numpy as np
-
 from pamarm._jit import NOJIT, jit
 from pamarm.models.sensors import NO_NOISE, NoiseDraws
 from pamarm.models.driver import DriverState
@@ -59,12 +57,6 @@ if not NOJIT:
         scope = {"Plant": Plant}
         exec(f"def replace(plant, inertia, gravity_moment):\n    return Plant({fields})\n", scope)
         return scope["replace"]
-
-
-def pack_state(state: PlantState) -> np.ndarray:
-    """A :class:`PlantState` as a row of a batch's state array."""
-    return np.array([state.theta, state.omega, state.p_flexor, state.p_extensor, state.p_valve_flexor,
-                     state.p_valve_extensor, state.yield_torque, state.driver.current, state.driver.integral])
 
 
 @jit
