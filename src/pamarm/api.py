@@ -185,8 +185,15 @@ def load_rig(path: str | os.PathLike | None = None, *, overrides: Overrides = No
 def simulate(rig: RigLike = None, *, law: str | None = None, theta_alpha_deg: float | None = None,
              target_deg: float | None = None, stiffness_nm_per_deg: float | None = None, load_n: float | None = None,
              duration_s: float | None = None, overrides: Overrides = None, throw: bool = True,
-             allow_large: bool = False) -> "SimulationResult":
+             allow_large: bool = False, inputs: str | os.PathLike | None = None) -> "SimulationResult":
     """Simulate the rig's step task; as ``pamarm simulate``.
+
+    ``inputs``: a log to replay (``pamarm simulate --inputs``; docs/identify.md): a ``pamarm run
+    --out`` or ``pamarm simulate --out`` folder, or a CSV with ``time_s``, ``theta_deg`` and the
+    three command columns. The plant is then driven by the recorded commands, held over each
+    sample, instead of the controllers (``law`` plays no part; the log's length sets the
+    duration); without ``rig``, a folder's ``config.toml`` is the rig. The result's ``law`` is
+    ``"replay"`` and its time the log's.
 
     Returns a [`SimulationResult`][pamarm.sim.result.SimulationResult]: ``result["theta"]`` (SI signals by
     name), ``result.metrics`` (the ``--json`` keys), ``result.status``, ``.to_pandas()``
@@ -204,12 +211,38 @@ def simulate(rig: RigLike = None, *, law: str | None = None, theta_alpha_deg: fl
 
     from pamarm._progress import prepare_kernel
 
+    if inputs is not None:
+        return _replay(rig, inputs, throw=throw, allow_large=allow_large, law=law, theta_alpha_deg=theta_alpha_deg,
+                       target_deg=target_deg, stiffness_nm_per_deg=stiffness_nm_per_deg, load_n=load_n,
+                       duration_s=duration_s, overrides=overrides)
     r = _task_rig(rig, law=law, theta_alpha_deg=theta_alpha_deg, target_deg=target_deg,
                   stiffness_nm_per_deg=stiffness_nm_per_deg, load_n=load_n, duration_s=duration_s, overrides=overrides)
     with _python_errors():
         cost.check_rig(r, allow_large=allow_large)
         prepare_kernel(r)  # the first run on a machine compiles the kernel: said on stderr, once
         return _simulate(r, throw=throw)
+
+
+def _replay(rig: RigLike, inputs, *, throw: bool, allow_large: bool, duration_s, **task) -> "SimulationResult":
+    """``simulate(inputs=LOG)``: the log's commands replayed on the rig (its own config.toml by default)."""
+    from pamarm import cost
+    from pamarm._progress import prepare_kernel
+    from pamarm.io.logs import find_log_file, load_log, replay_log
+
+    if not isinstance(inputs, (str, os.PathLike)):
+        raise ParameterError(f"inputs = {inputs!r}: expected the path of a log folder or CSV file")
+    if duration_s is not None:
+        raise ParameterError("duration_s: a replay lasts as long as its log (inputs = ...); leave duration_s out")
+    with _python_errors():
+        _, config = find_log_file(inputs)
+    r = _task_rig(config if rig is None and config is not None else rig, **task)
+    with _python_errors():
+        log = load_log(inputs, r)
+        period = r.controller.sample_period
+        r = r.replace(sim={"duration": max(int(log.index[-1]), 1) * period})
+        cost.check_rig(r, allow_large=allow_large)
+        prepare_kernel(r)
+        return replay_log(r, log, throw=throw)
 
 
 def _axis_text(name: str, values) -> str:

@@ -31,8 +31,8 @@ REFERENCE_STEPS_PER_SAMPLE = 30_000
 MAX_MEMORY_BYTES = 4 * 2**30
 #: the peak memory of a run over its recorded signals (metrics' temporaries, the figure's paths)
 WORKING_FACTOR = 2
-#: ``%.10g`` and a comma: at most 17 characters a value (``-1.234567891e-100``)
-CSV_BYTES_PER_VALUE = 18
+#: ``%.12g`` and a comma: at most 20 characters a value (``-1.23456789012e-100,``)
+CSV_BYTES_PER_VALUE = 20
 ALLOW_FLAG = "--allow-large"
 
 

@@ -50,6 +50,8 @@ class MeasuredRun:
     columns: dict[str, np.ndarray]
     source: str
     metadata: dict[str, str] = field(default_factory=dict)
+    #: the file's line number of each sample (None for a run not read from a file)
+    lines: np.ndarray | None = None
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -68,7 +70,7 @@ class MeasuredRun:
         """The samples at or after the step command (t >= 0)."""
         keep = self.time >= 0.0
         return MeasuredRun(self.time[keep], {k: v[keep] for k, v in self.columns.items()}, self.source,
-                           dict(self.metadata))
+                           dict(self.metadata), None if self.lines is None else self.lines[keep])
 
 
 def _read_text(path: Path, limit: int) -> str:
@@ -80,9 +82,10 @@ def _known_list() -> str:
     return ", ".join(KNOWN_COLUMNS)
 
 
-def load_measured_run(path: str | Path, *, limit: int = CSV_FILE_LIMIT) -> MeasuredRun:
+def load_measured_run(path: str | Path, *, limit: int = CSV_FILE_LIMIT,
+                      required: tuple[str, ...] = REQUIRED_COLUMNS) -> MeasuredRun:
     """Read and validate a measured-run CSV (format in the module docstring and the README) of at
-    most ``limit`` bytes.
+    most ``limit`` bytes; ``required``: the columns it must have (a replayed log needs the commands).
 
     Raises :class:`MeasuredRunError` with a one-line message naming the file, the line, the column
     and the value at fault.
@@ -92,10 +95,10 @@ def load_measured_run(path: str | Path, *, limit: int = CSV_FILE_LIMIT) -> Measu
     where = printable(str(p), 200)
 
     def check_header(header: list[str], lineno: int) -> None:
-        for name in REQUIRED_COLUMNS:
+        for name in required:
             if name not in header:
                 raise MeasuredRunError(f"{where}:{lineno}: the required column {name!r} is missing "
-                                       f"(required: {', '.join(REQUIRED_COLUMNS)})")
+                                       f"(required: {', '.join(required)})")
 
     table = read_numeric_table(text, where, MeasuredRunError, KNOWN_COLUMNS, known_list=_known_list,
                                check_header=check_header,
@@ -115,7 +118,8 @@ def load_measured_run(path: str | Path, *, limit: int = CSV_FILE_LIMIT) -> Measu
     for j, name in enumerate(header):
         signal, factor = KNOWN_COLUMNS[name]
         columns[signal] = data[:, j] * factor
-    return MeasuredRun(time=columns["time"], columns=columns, source=str(p), metadata=table.metadata)
+    return MeasuredRun(time=columns["time"], columns=columns, source=str(p), metadata=table.metadata,
+                       lines=table.lines)
 
 
 def cell_text(v: float) -> str:

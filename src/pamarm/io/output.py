@@ -71,7 +71,7 @@ def write_timeseries_csv(data: np.ndarray, fh, block: int = 65536) -> None:
     scales = np.array([s[3] for s in S.SIGNALS])
     fh.write(",".join(s[2] for s in S.SIGNALS) + "\n")
     for i in range(0, len(data), block):
-        np.savetxt(fh, data[i:i + block] * scales, delimiter=",", fmt="%.10g")
+        np.savetxt(fh, data[i:i + block] * scales, delimiter=",", fmt="%.12g")
 
 
 def timeseries_csv(data: np.ndarray) -> str:
