@@ -19,7 +19,7 @@ from pamarm._version import __version__
 from pamarm.errors import PamarmError, error_line, failure_line  # noqa: F401 (re-exported)
 
 COMMANDS = ("simulate", "reproduce", "plot", "sweep", "bench", "compare", "tune", "run", "rig_emulator", "muscle",
-            "params", "explore")
+            "params", "explore", "identify")
 #: argparse quotes what was typed (``invalid choice: '...'``): at most this much of a message
 MESSAGE_CHARS = 800
 

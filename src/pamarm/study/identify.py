@@ -485,10 +485,11 @@ def identify(cases: list[LogCase], params: list[Parameter], validation: Sequence
             lo_d = int(math.ceil(problem.dead.lower / period - 1e-9))
             hi_d = int(math.floor(problem.dead.upper / period + 1e-9))
             seen: dict[int, tuple[float, dict]] = {}
+            budget = 2 * max(3, int(math.ceil(0.34 * max(dead_start, 1)))) + 6  # for the progress line only
 
             def at(d, warm):
                 if d not in seen:
-                    say(f"{label}: {len(seen)}/{len(seen) + 1} dead time {d} samples")
+                    say(f"{label}: {min(len(seen), budget - 1)}/{budget} fits (now {d} samples)")
                     seen[d] = fit_all(d, warm, max(10, max_nfev // 3), fit_keys, channels)[::-1]
                 return seen[d][0]
 
@@ -512,6 +513,7 @@ def identify(cases: list[LogCase], params: list[Parameter], validation: Sequence
                     x += direction
                     if 2.0 * (at(x, seen[x - direction][1]) - best) > CHI2_95:
                         break
+            say(f"{label}: {budget}/{budget} fits (best {d} samples)")
             return d, seen[d][1], seen
 
         profile_points: dict[int, tuple[float, dict]] = {}
@@ -529,7 +531,7 @@ def identify(cases: list[LogCase], params: list[Parameter], validation: Sequence
             current, final = fit_all(dead, current, max_nfev, keys, all_channels)
             profile_points[dead] = (min(final, profile_points[dead][0]), current)
             say("final fit: 1/1")
-        values = {**current, **({DEAD_TIME: dead * period} if problem.dead is not None else {})}
+        values = {**current, **({DEAD_TIME: float(f"{dead * period:.12g}")} if problem.dead is not None else {})}
 
         # 3. the Jacobian at the optimum: intervals, correlation, identifiability
         say("intervals: 0/1")
@@ -568,7 +570,7 @@ def identify(cases: list[LogCase], params: list[Parameter], validation: Sequence
         for j, p in enumerate(all_params):
             value = values[p.key]
             if p.key == DEAD_TIME:
-                low, high = inside[0] * period, inside[-1] * period
+                low, high = float(f"{inside[0] * period:.12g}"), float(f"{inside[-1] * period:.12g}")
                 reach = max(abs(d - dead) for d in profile_points)
                 if inside[0] == dead - reach:  # the profile stopped while still inside the threshold
                     low = p.lower
@@ -666,3 +668,88 @@ def synthetic_log(rig: Rig, folder, *, angle_noise_deg: float = 0.01, encoder_de
     out.mkdir(parents=True, exist_ok=True)
     (out / "timeseries.csv").write_text(timeseries_csv(data), encoding="utf-8")
     (out / "config.toml").write_text(rig_to_toml(rig), encoding="utf-8")
+
+
+#: ``--noise`` channels: name -> (signals, factor from the unit typed to SI)
+NOISE_CHANNELS = {"angle_deg": (("theta",), math.pi / 180.0), "pressure_kpa": (PRESSURES, 1e3),
+                  "force_n": (FORCES, 1.0)}
+
+
+def parse_noise(items: Sequence[str] | dict | None, label: str = "--noise") -> dict[str, float]:
+    """``["angle_deg=0.01", "pressure_kpa=0.5"]`` (or a mapping) to noise levels by signal (SI)."""
+    if not items:
+        return {}
+    pairs = list(items.items()) if isinstance(items, dict) else []
+    if not isinstance(items, dict):
+        for item in items:
+            name, sep, text = str(item).partition("=")
+            if not sep:
+                raise IdentifyError(f"{label} {item}: expected CHANNEL=SIGMA with CHANNEL one of "
+                                    f"{', '.join(NOISE_CHANNELS)}")
+            pairs.append((name.strip(), text.strip()))
+    out = {}
+    for name, text in pairs:
+        if name not in NOISE_CHANNELS:
+            raise IdentifyError(f"{label} {name}={text}: unknown channel {name!r}; known: {', '.join(NOISE_CHANNELS)}")
+        try:
+            v = float(text)
+        except (TypeError, ValueError):
+            raise IdentifyError(f"{label} {name}={text}: the noise level must be a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise IdentifyError(f"{label} {name}={text}: the noise level must be a positive number")
+        signals, factor = NOISE_CHANNELS[name]
+        for s in signals:
+            out[s] = v * factor
+    return out
+
+
+def prepare(logs: Sequence, validate: Sequence = (), keys: Sequence[str] | None = None, rig: Rig | None = None,
+            noise: dict | None = None, limit: int | None = None, label: str = "--params",
+            rig_label: str = "--rig"):
+    """(cases, validation cases, parameters, base rig) of an identification: every log loaded on
+    its own rig (its config.toml, else ``rig``), the parameters' starting values and bounds from
+    the base rig (``rig``, else the first log's)."""
+    from pamarm._files import CSV_FILE_LIMIT
+    from pamarm.io.logs import find_log_file, load_log
+
+    if not logs:
+        raise IdentifyError("name at least one LOG to fit (a pamarm run --out or simulate --out folder, or a CSV)")
+    base = rig
+    if base is None:
+        _, config = find_log_file(logs[0])
+        if config is None:
+            raise IdentifyError(f"{logs[0]}: a CSV log has no config.toml beside it: give the rig it was recorded "
+                                f"on ({rig_label})")
+        from pamarm.io.config import load_rig
+
+        base = load_rig(config)
+    keys = list(keys) if keys else list(DEFAULT_KEYS)
+    if len(set(keys)) != len(keys):
+        raise IdentifyError(f"{label} {','.join(keys)}: a key is named twice")
+    params = [parameter(k, base, label) for k in keys]
+
+    def load(paths):
+        out = []
+        for p in paths:
+            log = load_log(p, base if find_log_file(p)[1] is None else None,
+                           limit=limit or CSV_FILE_LIMIT, min_samples=MIN_FIT_SAMPLES)
+            case_rig = log.rig if log.rig is not None else base
+            if abs(case_rig.controller.sample_period - base.controller.sample_period) > 1e-12:
+                raise IdentifyError(f"{log.source}: recorded at controller.sample_period = "
+                                    f"{case_rig.controller.sample_period:g} s, the other logs at "
+                                    f"{base.controller.sample_period:g} s: fit logs of one rate together")
+            out.append(make_case(log, case_rig, noise))
+        names = [c.name for c in out]
+        return out, names
+
+    cases, names = load(logs)
+    val, vnames = load(validate)
+    seen = set()
+    for c in cases + val:  # distinct names for the report and the JSON
+        name, i = c.name, 2
+        while name in seen:
+            name, i = f"{c.name}-{i}", i + 1
+        seen.add(name)
+        if name != c.name:
+            object.__setattr__(c.log, "name", name)
+    return cases, val, params, base
