@@ -249,7 +249,7 @@ def test_a_notice_says_when_the_first_run_compiles(monkeypatch, capsys, rig):
 
 # rule 8: units ---------------------------------------------------------------------------------------
 #: metavars of values that are not physical quantities (files, keys, names, counts, choices)
-NOT_QUANTITIES = {"FILE", "DIR", "CSV", "KEY=VALUE", "LAW", "LAW[,LAW...]", "RUN", "SIGNAL", "BACKEND", "N",
+NOT_QUANTITIES = {"FILE", "DIR", "CSV", "KEY=VALUE", "LAW", "LAW[,LAW...]", "RUN", "LOG", "SIGNAL", "BACKEND", "N",
                   "KIND@S[:VALUE]", "tcp://HOST:PORT", "W_V,W_E", "W_V,W_E,W_S", "KEY", "KEY[=LO:HI]",
                   "KEY=START:STOP:STEP|KEY=v1,v2,...", "KEY=LO:HI", "PORT", "HOST"}
 

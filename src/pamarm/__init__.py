@@ -10,16 +10,17 @@ Everything else stays importable where it lives (``pamarm.sim.engine``, ``pamarm
 """
 
 from pamarm._version import __version__  # noqa: E402
-from pamarm.api import compare, load_rig, reproduce, simulate, sweep, tune  # noqa: E402
+from pamarm.api import compare, identify, load_rig, reproduce, simulate, sweep, tune  # noqa: E402
 from pamarm.params import PamarmError, ParameterError, Rig  # noqa: E402
 
-__all__ = ["__version__", "load_rig", "simulate", "sweep", "compare", "tune", "reproduce", "Rig", "PamarmError",
+__all__ = ["__version__", "load_rig", "simulate", "sweep", "compare", "tune", "reproduce", "identify", "Rig", "PamarmError",
            "ParameterError", "SimulationResult", "SimulationError", "SweepResult", "CompareResult", "TuneResult",
-           "ReproduceResult"]
+           "ReproduceResult", "IdentifyResult"]
 
 _LAZY = {
     "SimulationResult": "pamarm.sim.result", "SimulationError": "pamarm.sim.engine", "SweepResult": "pamarm.results",
     "CompareResult": "pamarm.results", "TuneResult": "pamarm.results", "ReproduceResult": "pamarm.results",
+    "IdentifyResult": "pamarm.results",
 }
 
 

@@ -37,10 +37,10 @@ from typing import TYPE_CHECKING, Any, Union
 from pamarm.params import PamarmError, ParameterError, Rig
 
 if TYPE_CHECKING:  # pragma: no cover
-    from pamarm.results import CompareResult, ReproduceResult, SweepResult, TuneResult
+    from pamarm.results import CompareResult, IdentifyResult, ReproduceResult, SweepResult, TuneResult
     from pamarm.sim.result import SimulationResult
 
-__all__ = ["load_rig", "simulate", "sweep", "compare", "tune", "reproduce"]
+__all__ = ["load_rig", "simulate", "sweep", "compare", "tune", "reproduce", "identify"]
 
 from pamarm.units import RAD_PER_DEG
 RigLike = Union[Rig, str, os.PathLike, None]
@@ -59,6 +59,8 @@ _FLAG_TO_ARG = {
     "--scheduler": "scheduler", "--chunk-size": "chunk_size", "--series-every": "series_every",
     "--series": "series", "--param": "grid", "--sample": "sample", "--weights": "weights", "--points": "points",
     "--scenarios": "scenarios", "--experiment": "experiment", "--max-input-mb": "max_input_mb",
+    "--params": "params", "--validate": "validate", "--noise": "noise", "--starts": "starts",
+    "--brake-bench": "brake_bench", "--muscle-bench": "muscle_bench",
 }
 _FLAG = re.compile(r"(?<![\w-])--[a-z][a-z-]*")
 
@@ -235,6 +237,11 @@ def _replay(rig: RigLike, inputs, *, throw: bool, allow_large: bool, duration_s,
         raise ParameterError("duration_s: a replay lasts as long as its log (inputs = ...); leave duration_s out")
     with _python_errors():
         _, config = find_log_file(inputs)
+    if rig is not None and config is not None:  # the rig's physics with the log's experiment (its task)
+        from pamarm.io.config import load_rig as _load
+
+        with _python_errors():
+            rig = _base_rig(rig).replace(task=_load(config).task.to_dict())
     r = _task_rig(config if rig is None and config is not None else rig, **task)
     with _python_errors():
         log = load_log(inputs, r)
@@ -622,3 +629,89 @@ def reproduce(rig: RigLike = None, *, out: str | os.PathLike | None = None, over
             if bar is not None:
                 bar.close()
     return ReproduceResult(raw, None if out is None else folder)
+
+
+def identify(logs: Sequence[str | os.PathLike] = (), *, validate: Sequence[str | os.PathLike] = (),
+             params: Sequence[str] | None = None, rig: RigLike = None, noise: Mapping[str, float] | None = None,
+             starts: int = 4, max_nfev: int = 60, seed: int = 0, workers: int | None = None, stage: bool = True,
+             brake_bench: str | os.PathLike | None = None, muscle_bench: str | os.PathLike | None = None,
+             out: str | os.PathLike | None = None, overwrite: bool = False, plot: bool = True,
+             progress: bool = False) -> "IdentifyResult":
+    """Fit rig parameters to logs of the rig; as ``pamarm identify`` (docs/identify.md).
+
+    ``logs``: ``pamarm run --out`` or ``pamarm simulate --out`` folders, or CSV files (then ``rig``
+    gives their task and the starting values); they are fitted together with shared parameters.
+    ``validate``: logs only predicted. ``params``: rig keys to fit (default: the sonic conductance,
+    the valve's lag and dead time, the joint damping, the coil's lag). ``noise``: a channel's noise
+    level instead of the estimate (``{"angle_deg": 0.01, "pressure_kpa": 0.5, "force_n": 0.3}``).
+    ``brake_bench``, ``muscle_bench``: bench CSVs for the static sub-fits. With ``out`` the files of
+    ``pamarm identify --out`` are written there.
+
+    Returns an [`IdentifyResult`][pamarm.results.IdentifyResult]: ``.estimates``, ``.rig`` (the
+    fitted rig, for `simulate`, `compare`, `tune`), ``.not_identifiable``, ``.fit``,
+    ``.validation``, ``.to_pandas()``, ``.plot()``.
+
+    ```python
+    fit = pamarm.identify(["logs/step1", "logs/step2"], validate=["logs/step3"], rig="tomori2013")
+    pamarm.simulate(fit.rig)
+    ```
+    """
+    from pamarm.results import IdentifyResult
+    from pamarm.study.identify import identify as _identify
+    from pamarm.study.identify import parse_noise, prepare
+
+    for name, paths in (("logs", logs), ("validate", validate)):
+        if isinstance(paths, (str, os.PathLike)):
+            raise ParameterError(f"{name} = {paths!r}: expected a list of log folders or files")
+    logs, validate = list(logs), list(validate)
+    if isinstance(params, str):
+        params = [k.strip() for k in params.split(",")]
+    _integer("starts", starts, 1, 1000)
+    _integer("max_nfev", max_nfev, 2, 100_000)
+    _integer("seed", seed, 0, 2**32 - 1)
+    _integer("workers", workers, 1)
+    if noise is not None and not isinstance(noise, Mapping):
+        raise ParameterError(f"noise = {noise!r}: expected a mapping such as {{'angle_deg': 0.01}}")
+    if not logs and brake_bench is None and muscle_bench is None:
+        raise ParameterError("logs = []: name at least one log to fit (or brake_bench=..., muscle_bench=...)")
+    if validate and not logs:
+        raise ParameterError("validate: the logs to predict need logs to fit")
+    base = _base_rig(rig) if rig is not None else None
+    flags = {"--params": "params", "--rig": "rig", "--noise": "noise"}
+    with _python_errors(flags):
+        levels = parse_noise(dict(noise) if noise else None, "noise:")
+        raw, sources = None, {}
+        if logs:
+            cases, val, fitted, base = prepare(logs, validate, params, base, levels, label="params:",
+                                               rig_label="rig=")
+            sources = {c.name: c.log.source for c in cases + val}
+            from pamarm._progress import prepare_kernel
+
+            prepare_kernel(base)
+            bar = _bar("identify", progress)
+            try:
+                raw = _identify(cases, fitted, val, base=base, starts=starts, seed=seed, max_nfev=max_nfev,
+                                workers=workers, stage=stage, progress=bar.message if bar else None)
+            finally:
+                if bar is not None:
+                    bar.close()
+        from pamarm._files import CSV_FILE_LIMIT
+        from pamarm.study import bench_fit
+
+        start_rig = raw.rig if raw is not None else (base or _base_rig(None))
+        bench = []
+        if brake_bench is not None:
+            bench.append(bench_fit.fit_brake_bench(brake_bench, start_rig, limit=CSV_FILE_LIMIT))
+        if muscle_bench is not None:
+            bench.append(bench_fit.fit_muscle_bench(muscle_bench, start_rig, limit=CSV_FILE_LIMIT))
+        folder_path = None
+        if out is not None:
+            from pamarm._files import OutputFolder
+            from pamarm.study.identify_report import BENCH_FILES, IDENTIFY_FILES, write_identify
+
+            folder_path = _out_folder(out)
+            with OutputFolder(folder_path, IDENTIFY_FILES + BENCH_FILES, label=f"out = {str(folder_path)!r}",
+                              overwrite=overwrite, overwrite_label="overwrite=True") as folder:
+                write_identify(folder, raw, command=None, sources=sources, plot=plot, bench=bench,
+                               fitted=[c.name for c in raw.cases] if raw is not None else [])
+    return IdentifyResult(raw, bench, folder_path)

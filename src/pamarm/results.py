@@ -301,3 +301,96 @@ class ReproduceResult:
                 *((f"{c.figure}", c.verdict) for c in self.raw.claims),
                 ("files", f"{len(self.files)} in {self.out}" if self.out is not None else "none (no out)")]
         return html_table(rows, "pamarm reproduce")
+
+
+class IdentifyResult:
+    """An identification (``raw``: `pamarm.study.identify.Identification`): the estimates with
+    their intervals, the fitted rig, the fit of every log; ``bench`` holds the static sub-fits.
+    ``out`` is the folder written (None without ``out``)."""
+
+    def __init__(self, raw, bench: list | None = None, out: Path | None = None):
+        self.raw = raw
+        self.bench = list(bench or [])
+        self.out = out
+
+    @property
+    def rig(self):
+        """The fitted rig (the base rig with the fitted values and the bench fits), ready for
+        `pamarm.simulate(rig)`, `compare`, `tune`."""
+        rig = self.raw.rig if self.raw is not None else self.bench[0].rig
+        for b in self.bench:
+            rig = b.apply(rig)
+        return rig
+
+    @property
+    def status(self) -> str:
+        return self.raw.status if self.raw is not None else "ok"
+
+    @property
+    def estimates(self) -> dict[str, dict]:
+        """{key: {value, initial, stderr, ci95, identifiable, unit, reason}} (SI)."""
+        return {k: e.to_json() for k, e in self.raw.estimates.items()} if self.raw is not None else {}
+
+    @property
+    def values(self) -> dict[str, float]:
+        return {k: e.value for k, e in self.raw.estimates.items()} if self.raw is not None else {}
+
+    @property
+    def not_identifiable(self) -> dict[str, str]:
+        """The keys the logs could not determine, with the reason."""
+        return {k: e.reason for k, e in self.raw.estimates.items() if not e.identifiable} if self.raw else {}
+
+    @property
+    def fit(self) -> dict[str, dict]:
+        return dict(self.raw.fit) if self.raw is not None else {}
+
+    @property
+    def validation(self) -> dict[str, dict]:
+        return dict(self.raw.validation) if self.raw is not None else {}
+
+    @property
+    def correlation(self) -> "pandas.DataFrame":
+        pd = _pandas()
+        return pd.DataFrame(self.raw.correlation, index=self.raw.keys, columns=self.raw.keys)
+
+    def to_dict(self) -> dict:
+        """The ``identify.json`` object."""
+        from pamarm.io.output import json_safe
+        from pamarm.study.identify_report import result_json
+
+        return json_safe(result_json(self.raw, {c.name: c.log.source for c in (self.raw.cases + self.raw.validation_cases)}
+                                     if self.raw is not None else {}, self.bench))
+
+    def to_pandas(self) -> "pandas.DataFrame":
+        """The parameter table: one row per fitted key (value, initial, stderr, ci95 ends, identifiable)."""
+        pd = _pandas()
+        rows = [{"key": k, "value": e["value"], "initial": e["initial"], "stderr": e["stderr"],
+                 "ci95_low": e["ci95"][0], "ci95_high": e["ci95"][1], "identifiable": e["identifiable"],
+                 "unit": e["unit"], "reason": e["reason"]} for k, e in self.estimates.items()]
+        return pd.DataFrame(rows).set_index("key") if rows else pd.DataFrame()
+
+    def plot(self) -> "Figure":
+        """The overlays: every log measured against the fitted model's replay."""
+        from pamarm.study.identify_report import overlay_figure
+
+        if self.raw is None:
+            return detached(self.bench[0].figure())
+        return detached(overlay_figure(self.raw))
+
+    def __repr__(self) -> str:
+        if self.raw is None:
+            return f"IdentifyResult(bench only: {'; '.join(b.summary for b in self.bench)})"
+        vals = ", ".join(f"{k}={e.value:.4g}" + ("" if e.identifiable else "?") for k, e in self.raw.estimates.items())
+        return (f"IdentifyResult({self.status}: {vals}; {len(self.raw.cases)} logs fitted, "
+                f"{self.raw.simulations} simulations, {self.raw.seconds:.1f} s)")
+
+    def _repr_html_(self) -> str:
+        rows = [("status", self.status)]
+        for k, e in self.estimates.items():
+            lo, hi = e["ci95"]
+            rows.append((k, f"{e['value']:.5g} {e['unit']} [{lo:.4g}, {hi:.4g}]"
+                            + ("" if e["identifiable"] else " (not identifiable)")))
+        for role, d in (("fit", self.fit), ("validation", self.validation)):
+            for name, m in d.items():
+                rows.append((f"{role} {name}", f"RMS angle {m['rms_angle_deg']:.4g} deg"))
+        return html_table(rows, "pamarm identify")

@@ -135,13 +135,16 @@ def laws_from_args(args) -> list[str] | None:
     return laws
 
 
-def rig_from_args(args) -> Rig:
+def rig_from_args(args, task_from=None) -> Rig:
     """Load the rig and apply the options: --set first, then the named options (in SI). An option
-    the chosen law ignores (--theta-alpha with a law without a dissipation section) is an error."""
+    the chosen law ignores (--theta-alpha with a law without a dissipation section) is an error.
+    ``task_from``: a rig file whose task replaces the rig's before the options (a log's config.toml)."""
     from pamarm._laws import check_section_option
 
     changes = rig_changes(args)
     rig = load_rig(args.rig, None)
+    if task_from is not None:
+        rig = rig.replace(task=load_rig(task_from).task.to_dict())
     rig = rig.replace(**changes) if changes else rig
     theta_alpha = getattr(args, "theta_alpha", None)
     if theta_alpha is not None:

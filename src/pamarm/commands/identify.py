@@ -21,7 +21,7 @@ def add_parser(sub) -> None:
                    help="a pamarm run --out or simulate --out folder (run.csv or timeseries.csv with config.toml), "
                         "or a CSV with time_s, theta_deg, p_cmd_flexor_kpa, p_cmd_extensor_kpa, brake_cmd_v")
     p.add_argument("--validate", nargs="+", action="extend", default=[], metavar="LOG",
-                   help="logs [folder or CSV file] predicted with the fitted parameters but not fitted")
+                   help="logs (folders or CSV files) predicted with the fitted parameters but not fitted")
     p.add_argument("--params", metavar="KEY[,KEY...]",
                    help=f"rig keys to fit, in SI units [the key's unit] (default: {','.join(DEFAULT_KEYS)})")
     add_rig_file_option(p)

@@ -39,8 +39,10 @@ def run(args) -> int:
 
         _, config = find_log_file(args.inputs)
         if args.rig is None and config is not None:
-            args.rig = str(config)
-        rig = rig_from_args(args)
+            args.rig = str(config)  # the log's own rig
+            rig = rig_from_args(args)
+        else:  # the rig's physics with the log's experiment (its task), then the options
+            rig = rig_from_args(args, task_from=config)
         log = load_log(args.inputs, rig, limit=input_limit(args))
         rig = rig.replace(sim={"duration": max(int(log.index[-1]), 1) * rig.controller.sample_period})
     else:

@@ -148,6 +148,15 @@ def load_log(path: str | Path, rig=None, *, limit: int = CSV_FILE_LIMIT, min_sam
                      config=None if config is None else str(config))
 
 
+def task_rig(rig, log: ReplayLog):
+    """The rig a log is replayed on: ``rig`` with the task (target, stiffness, load, initial angle
+    and pressures) of the log's ``config.toml``, the experiment the log recorded; ``rig`` as it
+    is for a log without one."""
+    if log.rig is None:
+        return rig
+    return rig.replace(task=log.rig.task.to_dict())
+
+
 def replay_log(rig, log: ReplayLog, *, throw: bool = True):
     """The :class:`~pamarm.sim.result.SimulationResult` of replaying ``log``'s commands on ``rig``
     (its time is the log's: zero at the step command)."""

@@ -50,6 +50,8 @@ MAX_RELATIVE_HALF_WIDTH = 0.25
 MAX_CORRELATION = 0.95
 #: chi-square (1 degree of freedom) at 95 %: the dead-time profile's threshold on sum(r^2)
 CHI2_95 = 3.841458820694124
+#: above this reduced chi-square the fit's message says that the model misses what the logs show
+MAX_REDUCED_CHI2 = 4.0
 #: a log needs at least this many samples to be fitted
 MIN_FIT_SAMPLES = 50
 #: the smallest noise level a channel is given (SI): a noise-free log must not weigh infinitely
@@ -630,6 +632,9 @@ def identify(cases: list[LogCase], params: list[Parameter], validation: Sequence
             status, message = "partly_identified", f"not identifiable from these logs: {', '.join(bad)}"
         else:
             status, message = "ok", "every parameter identified"
+        if chi2 > MAX_REDUCED_CHI2:
+            message += (f"; but the model does not explain the logs to their noise (reduced chi-square {chi2:.3g}): "
+                        f"check each log's task (a CSV log's comes from the rig), the noise levels, or fit more keys")
         return Identification(
             estimates={k: estimates[k] for k in order}, keys=order, correlation=corr, singular_values=sv,
             fit=fit_metrics, validation=val_metrics, status=status, message=message, rig=fitted_rig,
@@ -706,11 +711,12 @@ def parse_noise(items: Sequence[str] | dict | None, label: str = "--noise") -> d
 def prepare(logs: Sequence, validate: Sequence = (), keys: Sequence[str] | None = None, rig: Rig | None = None,
             noise: dict | None = None, limit: int | None = None, label: str = "--params",
             rig_label: str = "--rig"):
-    """(cases, validation cases, parameters, base rig) of an identification: every log loaded on
-    its own rig (its config.toml, else ``rig``), the parameters' starting values and bounds from
-    the base rig (``rig``, else the first log's)."""
+    """(cases, validation cases, parameters, base rig) of an identification: the base rig is
+    ``rig``, else the first log's config.toml; every log is replayed on the base rig with the task
+    of its own config.toml (:func:`pamarm.io.logs.task_rig`), and the parameters' starting values
+    and bounds are the base rig's."""
     from pamarm._files import CSV_FILE_LIMIT
-    from pamarm.io.logs import find_log_file, load_log
+    from pamarm.io.logs import find_log_file, load_log, task_rig
 
     if not logs:
         raise IdentifyError("name at least one LOG to fit (a pamarm run --out or simulate --out folder, or a CSV)")
@@ -733,11 +739,11 @@ def prepare(logs: Sequence, validate: Sequence = (), keys: Sequence[str] | None 
         for p in paths:
             log = load_log(p, base if find_log_file(p)[1] is None else None,
                            limit=limit or CSV_FILE_LIMIT, min_samples=MIN_FIT_SAMPLES)
-            case_rig = log.rig if log.rig is not None else base
-            if abs(case_rig.controller.sample_period - base.controller.sample_period) > 1e-12:
-                raise IdentifyError(f"{log.source}: recorded at controller.sample_period = "
-                                    f"{case_rig.controller.sample_period:g} s, the other logs at "
-                                    f"{base.controller.sample_period:g} s: fit logs of one rate together")
+            own = log.rig.controller.sample_period if log.rig is not None else base.controller.sample_period
+            if abs(own - base.controller.sample_period) > 1e-12 * own:
+                raise IdentifyError(f"{log.source}: recorded at controller.sample_period = {own:g} s, but the rig's "
+                                    f"is {base.controller.sample_period:g} s: the replay runs at the rig's rate")
+            case_rig = task_rig(base, log)
             out.append(make_case(log, case_rig, noise))
         names = [c.name for c in out]
         return out, names
