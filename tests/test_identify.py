@@ -273,3 +273,17 @@ def test_the_muscle_bench_fits_the_static_model(tmp_path):
     bad.write_text("pressure_kpa,force_n\n100,10\n")
     with pytest.raises(pamarm.ParameterError, match="the required column contraction or contraction_pct"):
         pamarm.identify(muscle_bench=bad)
+
+
+def test_intervals_widen_for_residuals_correlated_in_time():
+    rng = np.random.default_rng(3)
+    n = 4000
+    t = np.linspace(0, 1, n)
+    jac = np.column_stack([np.ones(n), t])
+    white = rng.standard_normal(n)
+    slow = np.convolve(rng.standard_normal(n + 49), np.ones(50) / np.sqrt(50), mode="valid")  # unit variance, correlated
+    plain = np.linalg.inv(jac.T @ jac)
+    cov_white = I.robust_covariance(jac, white, [n], 1.0)
+    cov_slow = I.robust_covariance(jac, slow, [n], 1.0)
+    assert np.allclose(np.diag(cov_white), np.diag(plain), rtol=0.3)
+    assert np.all(np.diag(cov_slow) > 3.0 * np.diag(plain))  # about 50 times fewer independent samples

@@ -52,6 +52,8 @@ MAX_CORRELATION = 0.95
 CHI2_95 = 3.841458820694124
 #: above this reduced chi-square the fit's message says that the model misses what the logs show
 MAX_REDUCED_CHI2 = 4.0
+#: the multi-start scans this many points a fitted key before its local fits
+SCAN_PER_KEY = 12
 #: a log needs at least this many samples to be fitted
 MIN_FIT_SAMPLES = 50
 #: the smallest noise level a channel is given (SI): a noise-free log must not weigh infinitely
@@ -93,7 +95,7 @@ class Parameter:
         return math.log(value) if self.log else value / self.scale
 
     def from_z(self, z: float) -> float:
-        return math.exp(z) if self.log else z * self.scale
+        return math.exp(z) if self.log else float(z) * self.scale
 
     @property
     def z_bounds(self) -> tuple[float, float]:
@@ -382,6 +384,33 @@ class Identification:
         }
 
 
+def robust_covariance(jac: np.ndarray, r: np.ndarray, blocks: Sequence[int], inflate: float) -> np.ndarray:
+    """The estimates' covariance from the noise-scaled Jacobian ``jac`` and residuals ``r``: the
+    larger, key by key, of (JᵀJ)⁻¹ times ``inflate`` (the reduced chi-square when above one) and
+    the Newey-West sandwich (JᵀJ)⁻¹ S (JᵀJ)⁻¹, whose S sums the products of the score J_t r_t at
+    lags up to L = 4 (N/100)^(2/9) within each channel of each log (``blocks``: their lengths, in
+    the order of the rows) with Bartlett weights: residuals correlated in time (a quantised angle
+    at rest, a model that misses a slow effect) carry less information than as many white ones,
+    and the intervals widen accordingly."""
+    a_inv = np.linalg.pinv(jac.T @ jac)
+    plain = a_inv * inflate
+    meat = np.zeros_like(a_inv)
+    row = 0
+    for n in blocks:
+        g = jac[row:row + n] * r[row:row + n, None]
+        row += n
+        meat += g.T @ g
+        lags = int(4 * (n / 100.0) ** (2.0 / 9.0))
+        for lag in range(1, min(lags, n - 1) + 1):
+            w = 1.0 - lag / (lags + 1.0)
+            c = g[lag:].T @ g[:-lag]
+            meat += w * (c + c.T)
+    sandwich = a_inv @ meat @ a_inv
+    scale = np.sqrt(np.maximum(np.diag(sandwich), 0.0) / np.maximum(np.diag(plain), 1e-300))
+    scale = np.maximum(scale, 1.0)  # never narrower than the plain covariance
+    return plain * np.outer(scale, scale)
+
+
 def _correlation(cov: np.ndarray, flat: np.ndarray) -> np.ndarray:
     """The correlation matrix of a covariance; NaN for a parameter the outputs do not depend on."""
     d = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -457,21 +486,6 @@ def identify(cases: list[LogCase], params: list[Parameter], validation: Sequence
         dead0 = int(round(problem.dead.initial / period)) if problem.dead is not None else None
         initial = {k.key: k.initial for k in keys}
 
-        # 1. multi-start on the first stage
-        tried = []
-        best_z, best_cost = None, math.inf
-        points = _starts(first_keys, starts, seed)
-        for i, z in enumerate(points):
-            say(f"starts: {i}/{len(points)} (best cost {best_cost:.6g})")
-            fixed = {k: v for k, v in initial.items() if k not in {p.key for p in first_keys}}
-            zf, cost = problem.fit(first_keys, z, dead0, first_channels, max_nfev, fixed)
-            tried.append({"start": {k.key: k.from_z(v) for k, v in zip(first_keys, z)}, "cost": cost,
-                          "end": {k.key: k.from_z(v) for k, v in zip(first_keys, zf)}})
-            if cost < best_cost:
-                best_z, best_cost = zf, cost
-        say(f"starts: {len(points)}/{len(points)} (best cost {best_cost:.6g})")
-        current = {**initial, **{k.key: k.from_z(v) for k, v in zip(first_keys, best_z)}}
-
         def fit_all(dead, start_values, nfev, fit_keys, channels):
             fixed = {k: v for k, v in start_values.items() if k not in {p.key for p in fit_keys}}
             z = np.array([k.to_z(start_values[k.key]) for k in fit_keys])
@@ -480,6 +494,39 @@ def identify(cases: list[LogCase], params: list[Parameter], validation: Sequence
                 return dict(start_values), 0.5 * float(r @ r)
             zf, cost = problem.fit(fit_keys, z, dead, channels, nfev, fixed)
             return {**start_values, **{k.key: k.from_z(v) for k, v in zip(fit_keys, zf)}}, cost
+
+        tried: list[dict] = []
+
+        def multistart(fit_keys, start_values, dead, channels, label, offset):
+            """Scan a Latin hypercube of :data:`SCAN_PER_KEY` points a key (and the start itself)
+            by the cost alone, then fit from the ``starts`` best: a cost with cliffs (a brake that
+            sticks or slips) has basins a local fit from one start does not reach."""
+            points = _starts(fit_keys, 1 + SCAN_PER_KEY * len(fit_keys), seed + offset) if starts > 1 else \
+                _starts(fit_keys, 1, seed)
+            fixed = {k: v for k, v in start_values.items() if k not in {p.key for p in fit_keys}}
+            scanned = []
+            for i, z in enumerate(points):
+                if len(points) > 1:
+                    say(f"{label} scan: {i}/{len(points)}")
+                r = problem.residuals_at({**fixed, **problem.values(z, dead, fit_keys)}, channels)
+                scanned.append((0.5 * float(r @ r), i))
+            if len(points) > 1:
+                say(f"{label} scan: {len(points)}/{len(points)}")
+            chosen = [points[i] for _, i in sorted(scanned)[:starts]]
+            best_cost, best_values = math.inf, None
+            for i, z in enumerate(chosen):
+                say(f"{label} starts: {i}/{len(chosen)} (best cost {best_cost:.6g})")
+                trial = {**fixed, **{k.key: k.from_z(v) for k, v in zip(fit_keys, z)}}
+                values_i, cost_i = fit_all(dead, trial, max_nfev, fit_keys, channels)
+                tried.append({"stage": label, "start": {k.key: trial[k.key] for k in fit_keys}, "cost": cost_i,
+                              "end": {k.key: values_i[k.key] for k in fit_keys}})
+                if cost_i < best_cost:
+                    best_cost, best_values = cost_i, values_i
+            say(f"{label} starts: {len(chosen)}/{len(chosen)} (best cost {best_cost:.6g})")
+            return best_values
+
+        # 1. the first stage (the valve's keys on the pressures, or every key) from several starts
+        current = multistart(first_keys, dict(initial), dead0, first_channels, "valve" if staged else "every key", 0)
 
         def profile(dead_start, values, fit_keys, channels, label):
             """Whole-sample profile of the dead time around ``dead_start``: (best dead, its values,
@@ -522,7 +569,11 @@ def identify(cases: list[LogCase], params: list[Parameter], validation: Sequence
         dead = dead0
         if problem.dead is not None and staged:
             dead, current, _ = profile(dead0, current, first_keys, first_channels, "dead time (first stage)")
-        # 2. every key on every channel
+        # 2. the other keys (the arm's, the brake's) on every channel with the valve's held, from
+        # several starts, then every key together
+        others = [k for k in keys if k.section != "pneumatics"]
+        if staged and others:
+            current = multistart(others, current, dead, all_channels, "arm and brake", 1)
         if staged or problem.dead is None:
             say("every key: 0/1")
             current, cost = fit_all(dead, current, max_nfev, keys, all_channels)
@@ -564,8 +615,11 @@ def identify(cases: list[LogCase], params: list[Parameter], validation: Sequence
         # the continuous keys' intervals are conditional on the dead time (whose own interval is
         # its profile); over every dead time inside the profile's interval they are joined
         nc = len(keys)
-        cov_c = np.linalg.pinv(jac.T @ jac) * inflate if nc else np.zeros((0, 0))
+        blocks = [case.log.samples for case in problem.cases for ch in case.channels if ch in all_channels]
+        cov_c = robust_covariance(jac, r, blocks, inflate) if nc else np.zeros((0, 0))
         corr_c = _correlation(cov_c, flat[:nc])
+        if nc:  # the matrix reported is the one the marks come from (the continuous keys' block)
+            corr[:nc, :nc] = corr_c
         inside = sorted(d for d, (c, _) in profile_points.items()
                         if 2.0 * (c - profile_points[dead][0]) <= CHI2_95) if problem.dead is not None else [dead]
         estimates: dict[str, Estimate] = {}
