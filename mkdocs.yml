@@ -86,6 +86,7 @@ nav:
       - Command reference: reference/commands.md
   - On the rig:
       - The real-time runtime: runtime.md
+      - Fitting the model to your rig: identify.md
       - Serial protocol: serial_protocol.md
   - Files:
       - File formats: formats.md

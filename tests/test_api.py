@@ -22,7 +22,8 @@ SHORT = 0.3
 
 
 def test_the_public_names_are_listed_and_import_pamarm_is_light():
-    for name in ("load_rig", "simulate", "sweep", "compare", "tune", "reproduce", "SimulationResult", "SweepResult"):
+    for name in ("load_rig", "simulate", "sweep", "compare", "tune", "reproduce", "identify", "SimulationResult",
+                 "SweepResult", "IdentifyResult"):
         assert name in pamarm.__all__ and name in dir(pamarm) and getattr(pamarm, name) is not None
     r = subprocess.run([sys.executable, "-c", "import sys, pamarm; print('numba' in sys.modules, 'pandas' in sys.modules)"],
                        capture_output=True, text=True, check=True)
@@ -31,7 +32,8 @@ def test_the_public_names_are_listed_and_import_pamarm_is_light():
 
 def test_public_functions_are_typed_and_the_package_says_so():
     assert (Path(pamarm.__file__).parent / "py.typed").is_file()
-    for fn in (pamarm.load_rig, pamarm.simulate, pamarm.sweep, pamarm.compare, pamarm.tune, pamarm.reproduce):
+    for fn in (pamarm.load_rig, pamarm.simulate, pamarm.sweep, pamarm.compare, pamarm.tune, pamarm.reproduce,
+               pamarm.identify):
         hints = fn.__annotations__  # strings (from __future__ annotations): every one is written
         sig = inspect.signature(fn)
         assert "return" in hints, fn.__name__
