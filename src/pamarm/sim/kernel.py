@@ -98,10 +98,17 @@ def simulate_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield
             break
         state, work = new_state, new_work
         steps += n_steps
+    return status, rows, steps, run_metrics(rows, step_sums, brake_sums, balance_sums, target, initial)
+
+
+@jit
+def run_metrics(rows, step_sums, brake_sums, balance_sums, target, initial):
+    """The :class:`~pamarm.metrics.Metrics` of a run from the sums its loop kept (NaN for fewer
+    than two rows); shared by every kernel's loop (:mod:`pamarm.sim.replay`)."""
     if rows < 2:
-        return status, rows, steps, Metrics(math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
-                                            math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan)
+        return Metrics(math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
+                       math.nan, math.nan, math.nan, math.nan, math.nan)
     jv, je, e2, overshoot, settling, rise, t90, final, final_error = step_result(step_sums, target, initial)
     peak, peak_cmd, brake_energy, rms = brake_result(brake_sums)
-    return status, rows, steps, Metrics(jv, je, e2, overshoot, settling, rise, t90, final, final_error, peak, peak_cmd,
-                                        brake_energy, rms, balance_result(balance_sums))
+    return Metrics(jv, je, e2, overshoot, settling, rise, t90, final, final_error, peak, peak_cmd, brake_energy, rms,
+                   balance_result(balance_sums))

@@ -22,11 +22,11 @@ import numpy as np
 
 from pamarm._jit import call, jit
 from pamarm.control.laws import LawOutput
-from pamarm.metrics import (NO_BALANCE, NO_BRAKE, NO_STEP, Metrics, add_balance, add_brake, add_step, balance_result,
-                            brake_result, step_result)
+from pamarm.metrics import NO_BALANCE, NO_BRAKE, NO_STEP, add_balance, add_brake, add_step
 from pamarm.models.arm import potential_energy
 from pamarm.models.sensors import NO_NOISE
 from pamarm.sim import signals as S
+from pamarm.sim.kernel import run_metrics
 from pamarm.sim.model import NO_WORK, initial_state, muscle_sample
 from pamarm.sim.schemes import advance
 from pamarm.sim.status import STATUS_OK
@@ -44,7 +44,11 @@ def replay_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield, 
     """Run ``commands.shape[0] - 1`` control periods with the recorded commands (one row per
     control sample, columns :data:`CMD_FLEXOR`...) held over each; otherwise as
     :func:`pamarm.sim.kernel.simulate_kernel` (noise-free sensors). Returns (status, rows, steps,
-    metrics)."""
+    metrics).
+
+    The second half of the loop's body (advance, record, score) repeats the kernel's on purpose: a
+    shared helper passing the output array along made the kernel's hot loop 3-6 % slower in three
+    paired runs (on a loaded machine), and the kernel is the one every study runs."""
     n_periods = commands.shape[0] - 1
     record = out.shape[0] > 0
     target, initial, band = task
@@ -84,13 +88,7 @@ def replay_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield, 
             break
         state, work = new_state, new_work
         steps += n_steps
-    if rows < 2:
-        return status, rows, steps, Metrics(math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
-                                            math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan)
-    jv, je, e2, overshoot, settling, rise, t90, final, final_error = step_result(step_sums, target, initial)
-    peak, peak_cmd, brake_energy, rms = brake_result(brake_sums)
-    return status, rows, steps, Metrics(jv, je, e2, overshoot, settling, rise, t90, final, final_error, peak, peak_cmd,
-                                        brake_energy, rms, balance_result(balance_sums))
+    return status, rows, steps, run_metrics(rows, step_sums, brake_sums, balance_sums, target, initial)
 
 
 def commands_array(p_cmd_flexor, p_cmd_extensor, brake_cmd, torque_cmd=None, active=None, kinetic=None,
