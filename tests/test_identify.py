@@ -216,6 +216,8 @@ def test_a_csv_log_needs_a_rig_and_a_folder_needs_a_log_file(tmp_path, capsys):
     log = _csv(tmp_path / "log.csv", _rows())
     assert main(["identify", str(log), "--out", str(tmp_path / "o1"), "--quiet"]) == 2
     assert "give the rig it was recorded on (--rig)" in capsys.readouterr().err
+    assert main(["simulate", "--inputs", str(log), "--rig", "tomori2013", "--duration", "1", "--quiet"]) == 2
+    assert "--duration 1: a replay lasts as long as its log" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
     assert main(["simulate", "--inputs", str(tmp_path / "empty"), "--quiet"]) == 2
     assert "no run.csv or timeseries.csv in this folder" in capsys.readouterr().err

@@ -36,6 +36,11 @@ def run(args) -> int:
     log = None
     if args.inputs is not None:
         from pamarm.io.logs import find_log_file, load_log
+        from pamarm.params import ParameterError
+
+        if args.duration is not None:
+            raise ParameterError(f"--duration {args.duration:g}: a replay lasts as long as its log (--inputs); "
+                                 f"leave --duration out")
 
         _, config = find_log_file(args.inputs)
         if args.rig is None and config is not None:
