@@ -345,9 +345,6 @@ def build_spec(rig: Rig, grid: Sequence[GridAxis] = (), samples: Sequence[Sample
 
 # --- running one chunk (in a worker) ------------------------------------------------------------
 
-_local = threading.local()
-
-
 def _changes(keys: Sequence[str], values: Sequence) -> dict:
     out: dict[str, dict] = {}
     for k, v in zip(keys, values):
@@ -383,36 +380,90 @@ def case_rig(rig: Rig, changes: dict) -> Rig:
     return new
 
 
-def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[str] = (), series_every: int = 10) -> dict:
-    """One case: metrics, status and message (never raises for a bad case)."""
-    from pamarm.sim.engine import Status, run
-
+def _blank_row(series: Sequence[str]) -> dict:
     row: dict[str, Any] = {k: math.nan for k in M.METRIC_KEYS}
     row.update(status="ok", message="", steps=0)
     for name in series:
         row[f"series_{name}"] = None
-    try:
-        this_rig = case_rig(rig, _changes(keys, values))
-        # the kernel scores the run as it goes: rows are recorded only for the series asked for
-        samples = int(round(this_rig.sim.duration / this_rig.controller.sample_period)) + 1 if series else 0
-        buf = getattr(_local, "buffer", None)
-        if buf is None or buf.shape[0] != samples:
-            buf = _local.buffer = np.empty((samples, S.N_SIGNALS))  # one buffer per worker thread: memory flat in cases
-        status, rows, steps, data, metrics = run(this_rig, out=buf)
-        st = Status(status)
-        row["steps"] = steps
-        if st is Status.OK:
-            row.update(metrics)
-        else:
-            t = max(rows - 1, 0) * this_rig.controller.sample_period
-            row.update(status=st.name.lower(), message=f"simulation stopped at t = {t:.4f} s: {st.message}")
-        for name in series:
-            row[f"series_{name}"] = data[:rows:series_every, S.INDEX[name]].tolist()
-    except PamarmError as exc:
-        row.update(status="invalid", message=str(exc))
-    except Exception as exc:  # a bug must not lose the other cases; it is recorded with its type
-        row.update(status="error", message=f"{type(exc).__name__}: {exc}")
     return row
+
+
+def _failed(row: dict, exc: Exception) -> None:
+    if isinstance(exc, PamarmError):
+        row.update(status="invalid", message=str(exc))
+    else:  # a bug must not lose the other cases; it is recorded with its type
+        row.update(status="error", message=f"{type(exc).__name__}: {exc}")
+
+
+def _finish(row: dict, rig: Rig, status: int, rows: int, steps: int, metrics: dict, series: dict) -> None:
+    from pamarm.sim.status import Status
+
+    st = Status(status)
+    row["steps"] = steps
+    if st is Status.OK:
+        row.update(metrics)
+    else:
+        t = max(rows - 1, 0) * rig.controller.sample_period
+        row.update(status=st.name.lower(), message=f"simulation stopped at t = {t:.4f} s: {st.message}")
+    for name, values in series.items():
+        row[f"series_{name}"] = values
+
+
+def _run_alone(rig: Rig, series: Sequence[str], series_every: int) -> dict:
+    """(status, rows, steps, metrics, series) of one case by :func:`pamarm.sim.engine.run` (the
+    reference integrator, or a case to isolate after a failed batch)."""
+    from pamarm.sim.engine import run
+
+    samples = int(round(rig.sim.duration / rig.controller.sample_period)) + 1 if series else 0
+    status, rows, steps, data, metrics = run(rig, out=np.empty((samples, S.N_SIGNALS)))
+    return status, rows, steps, metrics, {n: data[:rows:series_every, S.INDEX[n]].tolist() for n in series}
+
+
+def run_cases(rig: Rig, keys: Sequence[str], cases: Sequence[Sequence], series: Sequence[str] = (),
+              series_every: int = 10) -> list[dict]:
+    """The rows (metrics, status, message, steps, kept series) of ``cases`` (values of ``keys``)
+    on ``rig``; never raises for a bad case.
+
+    Each case is validated and set up as :func:`pamarm.sim.engine.simulate` does it, then the
+    fixed-step cases run together through the batch kernel (:mod:`pamarm.sim.batch`: one compiled
+    call, results bit for bit those of running them one by one); the kernel scores each run as it
+    goes and records rows only for the series asked for."""
+    from pamarm.sim.batch import run_setups
+    from pamarm.sim.setup import Setup
+
+    out = [_blank_row(series) for _ in cases]
+    rigs: list = [None] * len(cases)
+    batch: list[int] = []
+    setups = []
+    for i, values in enumerate(cases):
+        try:
+            rigs[i] = case_rig(rig, _changes(keys, values))
+            if rigs[i].sim.integrator == "reference":
+                _finish(out[i], rigs[i], *_run_alone(rigs[i], series, series_every))
+            else:
+                setups.append(Setup(rigs[i]))
+                batch.append(i)
+        except Exception as exc:
+            _failed(out[i], exc)
+    try:
+        runs = run_setups(setups, series, series_every)
+    except Exception:  # isolate the case that fails, keep the others
+        runs = None
+    for j, i in enumerate(batch):
+        try:
+            if runs is None:
+                _finish(out[i], rigs[i], *_run_alone(rigs[i], series, series_every))
+            else:
+                r = runs[j]
+                _finish(out[i], rigs[i], r.status, r.rows, r.steps, r.metrics._asdict(), r.series)
+        except Exception as exc:
+            _failed(out[i], exc)
+    return out
+
+
+def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[str] = (), series_every: int = 10) -> dict:
+    """One case: metrics, status and message (never raises for a bad case)."""
+    return run_cases(rig, keys, [values], series, series_every)[0]
 
 
 def _peak_rss_bytes() -> int:
@@ -423,7 +474,7 @@ def run_chunk(task: dict) -> dict:
     """Run the cases of one chunk; returns the rows as columns plus the worker's identity and peak
     memory. ``task``: rig (as a dict), keys, cases [(index, values)], series, series_every."""
     rig = rig_from_dict(task["rig"])
-    rows = [run_case(rig, task["keys"], values, task["series"], task["series_every"]) for _, values in task["cases"]]
+    rows = run_cases(rig, task["keys"], [values for _, values in task["cases"]], task["series"], task["series_every"])
     return {
         "chunk": task["chunk"],
         "case": [i for i, _ in task["cases"]],
