@@ -13,6 +13,7 @@ NOTICE = ("compiling the simulation kernel (once per machine and pamarm version,
           "load it from the cache)")
 
 _prepared = False
+_prepared_batch = False
 
 
 class Progress:
@@ -101,14 +102,14 @@ class Progress:
         self.close()
 
 
-def prepare_kernel(rig, *, quiet: bool = False, say=None) -> None:
+def prepare_kernel(rig, *, quiet: bool = False, say=None, batch: bool = False) -> None:
     """Run the rig for one control sample, so that the compiled kernel is loaded (or compiled, the
     first time on a machine) before the study starts: forked workers then inherit it, and a
     compile is announced before it starts (when numba's disk cache does not hold the kernel for
     this source, :func:`pamarm.sim.setup.compile_notice`) instead of looking like a hang. Errors
-    are left to the real run."""
-    global _prepared
-    if _prepared or rig.sim.integrator == "reference":
+    are left to the real run. ``batch``: also the batch kernel of sweeps (:mod:`pamarm.sim.batch`)."""
+    global _prepared, _prepared_batch
+    if (_prepared and (_prepared_batch or not batch)) or rig.sim.integrator == "reference":
         return
     from pamarm.params import PamarmError
     from pamarm.sim import setup
@@ -125,8 +126,14 @@ def prepare_kernel(rig, *, quiet: bool = False, say=None) -> None:
 
     previous, setup.compile_notice = setup.compile_notice, notice
     try:
-        simulate(rig.replace(sim={"duration": rig.controller.sample_period}), throw=False)
+        short = rig.replace(sim={"duration": rig.controller.sample_period})
+        simulate(short, throw=False)
         _prepared = True
+        if batch:
+            from pamarm.sim.batch import run_setups
+
+            run_setups([setup.Setup(short)])
+            _prepared_batch = True
     except PamarmError:
         pass
     finally:

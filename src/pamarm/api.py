@@ -306,7 +306,7 @@ def sweep(rig: RigLike = None, *, grid: Mapping[str, Any] | None = None,
         from pamarm._progress import prepare_kernel
 
         if scheduler is None:
-            prepare_kernel(base)
+            prepare_kernel(base, batch=True)
         with tempfile.TemporaryDirectory(prefix="pamarm-sweep-") if out is None else contextlib.nullcontext() as tmp:
             folder = Path(tmp) if out is None else _out_folder(out)
             table_path = folder / "sweep.parquet"

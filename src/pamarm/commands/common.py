@@ -179,11 +179,13 @@ def progress_for(args, desc: str, unit: str = "run"):
     return Progress(desc, quiet=getattr(args, "quiet", False), unit=unit)
 
 
-def prepare(args, rig, progress=None) -> None:
-    """Load or compile the kernel before the work starts, saying so when it compiles."""
+def prepare(args, rig, progress=None, batch: bool = False) -> None:
+    """Load or compile the kernel (``batch``: and the batch kernel of sweeps) before the work
+    starts, saying so when it compiles."""
     from pamarm._progress import prepare_kernel
 
-    prepare_kernel(rig, quiet=getattr(args, "quiet", False), say=progress.note if progress is not None else None)
+    prepare_kernel(rig, quiet=getattr(args, "quiet", False), say=progress.note if progress is not None else None,
+                   batch=batch)
 
 
 def command_line() -> list[str]:

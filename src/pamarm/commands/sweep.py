@@ -91,7 +91,7 @@ def run(args) -> int:
                          f"using {W.default_workers()}\n")
     progress = progress_for(args, "sweep")
     if not args.scheduler:
-        prepare(args, rig)  # forked workers inherit the loaded kernel
+        prepare(args, rig, batch=True)  # forked workers inherit the loaded kernels
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         report = W.run_sweep(spec, out, workers=args.workers, executor=args.executor, scheduler=args.scheduler,

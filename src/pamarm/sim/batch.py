@@ -97,18 +97,27 @@ def _unpacker(cls):
     return unpack
 
 
-def _flat(record, layout) -> list[float]:
-    out: list[float] = []
-    for value, (kind, _) in zip(record, layout):
-        if kind == "t":
-            out.extend(value)
-        else:
-            out.append(value)
-    return out
+def _flattener(layout):
+    """``flat(record)``: the record's numbers as one list, in its row's order."""
+    if all(kind != "t" for kind, _ in layout):
+        return list
+    kinds = tuple(kind for kind, _ in layout)
+
+    def flat(record) -> list:
+        out: list = []
+        for value, kind in zip(record, kinds):
+            if kind == "t":
+                out.extend(value)
+            else:
+                out.append(value)
+        return out
+
+    return flat
 
 
 _PLANT, _DRIVER, _LAW = _layout(Plant), _layout(Driver), _layout(LawParams)
 unpack_plant, unpack_driver, unpack_law = _unpacker(Plant), _unpacker(Driver), _unpacker(LawParams)
+_flat_plant, _flat_driver, _flat_law = _flattener(_PLANT), _flattener(_DRIVER), _flattener(_LAW)
 
 #: the float row of a case: plant, drive, law parameters, then the pressures and the task
 F_PLANT = 0
@@ -159,14 +168,16 @@ _cache_checked = False
 
 
 def _check_cache() -> None:
-    """The compile notice of :mod:`pamarm.sim.setup`, for this kernel (once a process)."""
+    """The compile notice of :mod:`pamarm.sim.setup`, for this kernel (once a process, and not
+    again when the single-run kernel's compile was announced already)."""
     global _cache_checked
     if _cache_checked:
         return
     _cache_checked = True
     from pamarm.sim import setup
 
-    if setup.compile_notice is not None and not is_cached(batch_kernel):
+    if setup.compile_notice is not None and not setup._noticed and not is_cached(batch_kernel):
+        setup._noticed = True
         setup.compile_notice()
 
 
@@ -183,7 +194,7 @@ class BatchRun(NamedTuple):
 
 def pack(setup) -> tuple[list[float], list[int]]:
     """The float and integer rows of one :class:`~pamarm.sim.setup.Setup`."""
-    floats = _flat(setup.plant, _PLANT) + _flat(setup.driver, _DRIVER) + _flat(setup.law_params, _LAW)
+    floats = _flat_plant(setup.plant) + _flat_driver(setup.driver) + _flat_law(setup.law_params)
     floats += [*setup.p_initial, *setup.p_target, *setup.task]
     return floats, [setup.law_id, setup.drive_substeps, setup.n_periods, setup.steps_per_period, setup.delay_periods,
                     setup.scheme]

@@ -37,12 +37,14 @@ from pamarm.sim.tick import command_ring
 #: (the command line sets it to print a notice; a library user may set it too).
 compile_notice: Callable[[], None] | None = None
 _cache_checked = False
+_noticed = False
 
 
 def _check_cache() -> None:
-    global _cache_checked
+    global _cache_checked, _noticed
     _cache_checked = True
     if compile_notice is not None and not is_cached(simulate_kernel):
+        _noticed = True
         compile_notice()
 
 

@@ -470,10 +470,25 @@ def _peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux reports KiB
 
 
+_RIG: list = []  # (fingerprint, rig) of the last sweep this worker ran
+
+
+def _chunk_rig(task: dict) -> Rig:
+    """The base rig of a chunk's sweep, read (and validated) once per worker and sweep."""
+    fp = task.get("fingerprint")
+    if fp is not None and _RIG and _RIG[0] == fp:
+        return _RIG[1]
+    rig = rig_from_dict(task["rig"])
+    if fp is not None:
+        _RIG[:] = [fp, rig]
+    return rig
+
+
 def run_chunk(task: dict) -> dict:
     """Run the cases of one chunk; returns the rows as columns plus the worker's identity and peak
-    memory. ``task``: rig (as a dict), keys, cases [(index, values)], series, series_every."""
-    rig = rig_from_dict(task["rig"])
+    memory. ``task``: rig (as a dict), keys, cases [(index, values)], series, series_every, and
+    the sweep's fingerprint (optional: the rig is then read once per worker)."""
+    rig = _chunk_rig(task)
     rows = run_cases(rig, task["keys"], [values for _, values in task["cases"]], task["series"], task["series_every"])
     return {
         "chunk": task["chunk"],
@@ -489,6 +504,17 @@ def run_chunk(task: dict) -> dict:
 
 
 def _schema(spec: SweepSpec):
+    """The table's schema (built once per spec: every chunk's table needs it)."""
+    key = (id(spec.cases), len(spec.cases), spec.chunk_size, spec.series, spec.series_every)
+    cached = spec.__dict__.get("_schema")
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    schema = _build_schema(spec)
+    spec.__dict__["_schema"] = (key, schema)
+    return schema
+
+
+def _build_schema(spec: SweepSpec):
     import pyarrow as pa
 
     types = {"float": pa.float64(), "int": pa.int64(), "str": pa.string()}
@@ -888,7 +914,7 @@ def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progr
     done = _prepare(spec, out, parts, overwrite)
     resumed = sum(len(spec.chunk(i)) for i in done)
     rig_dict = spec.rig.to_dict()
-    tasks = [{"chunk": i, "rig": rig_dict, "keys": list(spec.keys), "cases": spec.chunk(i),
+    tasks = [{"chunk": i, "fingerprint": fp, "rig": rig_dict, "keys": list(spec.keys), "cases": spec.chunk(i),
               "series": list(spec.series), "series_every": spec.series_every}
              for i in range(spec.n_chunks) if i not in done]
     results = _dask_results(client, tasks, scheduler, fp) if client else _local_results(tasks, workers, executor)
