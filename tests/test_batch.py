@@ -103,3 +103,19 @@ def test_an_empty_batch_runs_nothing():
     assert run_setups([]) == []
     with pytest.raises(ValueError, match="every"):
         run_setups([], every=0)
+
+
+def test_a_batch_kernel_to_compile_is_announced_once(monkeypatch, rig):
+    from pamarm.sim import batch, setup
+
+    said = []
+    monkeypatch.setattr(setup, "compile_notice", lambda: said.append(1))
+    monkeypatch.setattr(batch, "is_cached", lambda fn: False)
+    short = Setup(rig.replace(sim={"duration": 0.01}))
+    for noticed, expected in ((True, 0), (False, 1)):  # already announced for the single-run kernel, or not
+        monkeypatch.setattr(setup, "_noticed", noticed)
+        monkeypatch.setattr(batch, "_cache_checked", False)
+        said.clear()
+        run_setups([short])
+        run_setups([short])
+        assert len(said) == expected
