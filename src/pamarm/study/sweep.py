@@ -636,18 +636,37 @@ def _prepare(spec: SweepSpec, out: Path, parts: Path, overwrite: bool) -> set[in
     return done
 
 
-def _assemble(spec: SweepSpec, out: Path, parts: Path) -> dict:
-    """Stream the part files, in case order, into ``out`` (atomically); return the status counts."""
+#: The chunk tables of a run kept in memory for the final table, up to this many bytes (the rest
+#: are read back from their part files), and the rows of the final table's row groups.
+KEPT_TABLE_BYTES = 64 * 2**20
+ROW_GROUP_ROWS = 65536
+
+
+def _assemble(spec: SweepSpec, out: Path, parts: Path, kept: dict | None = None) -> dict:
+    """Stream the chunks, in case order, into ``out`` (atomically); return the status counts.
+    ``kept``: chunk tables of this run still in memory (the others are read from the part files).
+    Chunks are gathered into row groups of about :data:`ROW_GROUP_ROWS` rows (a row group per
+    small chunk made writing the table cost more than reading it)."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     schema = _schema(spec)
+    kept = kept or {}
     counts: dict[str, int] = {}
     with atomic_output(out) as tmp, pq.ParquetWriter(tmp, schema) as writer:
+        group: list = []
+        rows = 0
         for i in range(spec.n_chunks):
-            t = pq.read_table(_chunk_path(parts, i)).replace_schema_metadata(schema.metadata)
+            t = kept.get(i)
+            if t is None:
+                t = pq.read_table(_chunk_path(parts, i)).replace_schema_metadata(schema.metadata)
             for s in t.column("status").to_pylist():
                 counts[s] = counts.get(s, 0) + 1
-            writer.write_table(t)
+            group.append(t)
+            rows += t.num_rows
+            if rows >= ROW_GROUP_ROWS or i == spec.n_chunks - 1:
+                writer.write_table(pa.concat_tables(group), row_group_size=max(rows, 1))
+                group, rows = [], 0
     shutil.rmtree(parts, ignore_errors=True)
     return counts
 
@@ -920,16 +939,22 @@ def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progr
     results = _dask_results(client, tasks, scheduler, fp) if client else _local_results(tasks, workers, executor)
     finished = resumed
     worker_peaks: dict[str, int] = {}
+    kept: dict = {}  # this run's chunk tables, for the final table without reading them back
+    kept_bytes = 0
     if progress:
         progress(finished, spec.n_cases, resumed)
     for res in results:
-        _atomic_parquet(chunk_table(spec, res), _chunk_path(parts, res["chunk"]))
+        table = chunk_table(spec, res)
+        _atomic_parquet(table, _chunk_path(parts, res["chunk"]))
+        if kept_bytes + table.nbytes <= KEPT_TABLE_BYTES:
+            kept[res["chunk"]] = table
+            kept_bytes += table.nbytes
         if res["worker"] != f"{os.uname().nodename}:{os.getpid()}":
             worker_peaks[res["worker"]] = max(worker_peaks.get(res["worker"], 0), res["peak_rss"])
         finished += len(res["case"])
         if progress:
             progress(finished, spec.n_cases, resumed)
-    counts = _assemble(spec, out, parts)
+    counts = _assemble(spec, out, parts, kept)
     seconds = time.perf_counter() - start
     computed = spec.n_cases - resumed
     peak = _peak_rss_bytes() + sum(worker_peaks.values())
