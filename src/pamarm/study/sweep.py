@@ -345,9 +345,6 @@ def build_spec(rig: Rig, grid: Sequence[GridAxis] = (), samples: Sequence[Sample
 
 # --- running one chunk (in a worker) ------------------------------------------------------------
 
-_local = threading.local()
-
-
 def _changes(keys: Sequence[str], values: Sequence) -> dict:
     out: dict[str, dict] = {}
     for k, v in zip(keys, values):
@@ -383,47 +380,116 @@ def case_rig(rig: Rig, changes: dict) -> Rig:
     return new
 
 
-def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[str] = (), series_every: int = 10) -> dict:
-    """One case: metrics, status and message (never raises for a bad case)."""
-    from pamarm.sim.engine import Status, run
-
+def _blank_row(series: Sequence[str]) -> dict:
     row: dict[str, Any] = {k: math.nan for k in M.METRIC_KEYS}
     row.update(status="ok", message="", steps=0)
     for name in series:
         row[f"series_{name}"] = None
-    try:
-        this_rig = case_rig(rig, _changes(keys, values))
-        # the kernel scores the run as it goes: rows are recorded only for the series asked for
-        samples = int(round(this_rig.sim.duration / this_rig.controller.sample_period)) + 1 if series else 0
-        buf = getattr(_local, "buffer", None)
-        if buf is None or buf.shape[0] != samples:
-            buf = _local.buffer = np.empty((samples, S.N_SIGNALS))  # one buffer per worker thread: memory flat in cases
-        status, rows, steps, data, metrics = run(this_rig, out=buf)
-        st = Status(status)
-        row["steps"] = steps
-        if st is Status.OK:
-            row.update(metrics)
-        else:
-            t = max(rows - 1, 0) * this_rig.controller.sample_period
-            row.update(status=st.name.lower(), message=f"simulation stopped at t = {t:.4f} s: {st.message}")
-        for name in series:
-            row[f"series_{name}"] = data[:rows:series_every, S.INDEX[name]].tolist()
-    except PamarmError as exc:
-        row.update(status="invalid", message=str(exc))
-    except Exception as exc:  # a bug must not lose the other cases; it is recorded with its type
-        row.update(status="error", message=f"{type(exc).__name__}: {exc}")
     return row
+
+
+def _failed(row: dict, exc: Exception) -> None:
+    if isinstance(exc, PamarmError):
+        row.update(status="invalid", message=str(exc))
+    else:  # a bug must not lose the other cases; it is recorded with its type
+        row.update(status="error", message=f"{type(exc).__name__}: {exc}")
+
+
+def _finish(row: dict, rig: Rig, status: int, rows: int, steps: int, metrics: dict, series: dict) -> None:
+    from pamarm.sim.status import Status
+
+    st = Status(status)
+    row["steps"] = steps
+    if st is Status.OK:
+        row.update(metrics)
+    else:
+        t = max(rows - 1, 0) * rig.controller.sample_period
+        row.update(status=st.name.lower(), message=f"simulation stopped at t = {t:.4f} s: {st.message}")
+    for name, values in series.items():
+        row[f"series_{name}"] = values
+
+
+def _run_alone(rig: Rig, series: Sequence[str], series_every: int) -> dict:
+    """(status, rows, steps, metrics, series) of one case by :func:`pamarm.sim.engine.run` (the
+    reference integrator, or a case to isolate after a failed batch)."""
+    from pamarm.sim.engine import run
+
+    samples = int(round(rig.sim.duration / rig.controller.sample_period)) + 1 if series else 0
+    status, rows, steps, data, metrics = run(rig, out=np.empty((samples, S.N_SIGNALS)))
+    return status, rows, steps, metrics, {n: data[:rows:series_every, S.INDEX[n]].tolist() for n in series}
+
+
+def run_cases(rig: Rig, keys: Sequence[str], cases: Sequence[Sequence], series: Sequence[str] = (),
+              series_every: int = 10) -> list[dict]:
+    """The rows (metrics, status, message, steps, kept series) of ``cases`` (values of ``keys``)
+    on ``rig``; never raises for a bad case.
+
+    Each case is validated and set up as :func:`pamarm.sim.engine.simulate` does it, then the
+    fixed-step cases run together through the batch kernel (:mod:`pamarm.sim.batch`: one compiled
+    call, results bit for bit those of running them one by one); the kernel scores each run as it
+    goes and records rows only for the series asked for."""
+    from pamarm.sim.batch import run_setups
+    from pamarm.sim.setup import Setup
+
+    out = [_blank_row(series) for _ in cases]
+    rigs: list = [None] * len(cases)
+    batch: list[int] = []
+    setups = []
+    for i, values in enumerate(cases):
+        try:
+            rigs[i] = case_rig(rig, _changes(keys, values))
+            if rigs[i].sim.integrator == "reference":
+                _finish(out[i], rigs[i], *_run_alone(rigs[i], series, series_every))
+            else:
+                setups.append(Setup(rigs[i]))
+                batch.append(i)
+        except Exception as exc:
+            _failed(out[i], exc)
+    try:
+        runs = run_setups(setups, series, series_every)
+    except Exception:  # isolate the case that fails, keep the others
+        runs = None
+    for j, i in enumerate(batch):
+        try:
+            if runs is None:
+                _finish(out[i], rigs[i], *_run_alone(rigs[i], series, series_every))
+            else:
+                r = runs[j]
+                _finish(out[i], rigs[i], r.status, r.rows, r.steps, r.metrics._asdict(), r.series)
+        except Exception as exc:
+            _failed(out[i], exc)
+    return out
+
+
+def run_case(rig: Rig, keys: Sequence[str], values: Sequence, series: Sequence[str] = (), series_every: int = 10) -> dict:
+    """One case: metrics, status and message (never raises for a bad case)."""
+    return run_cases(rig, keys, [values], series, series_every)[0]
 
 
 def _peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux reports KiB
 
 
+_RIG: list = []  # (fingerprint, rig) of the last sweep this worker ran
+
+
+def _chunk_rig(task: dict) -> Rig:
+    """The base rig of a chunk's sweep, read (and validated) once per worker and sweep."""
+    fp = task.get("fingerprint")
+    if fp is not None and _RIG and _RIG[0] == fp:
+        return _RIG[1]
+    rig = rig_from_dict(task["rig"])
+    if fp is not None:
+        _RIG[:] = [fp, rig]
+    return rig
+
+
 def run_chunk(task: dict) -> dict:
     """Run the cases of one chunk; returns the rows as columns plus the worker's identity and peak
-    memory. ``task``: rig (as a dict), keys, cases [(index, values)], series, series_every."""
-    rig = rig_from_dict(task["rig"])
-    rows = [run_case(rig, task["keys"], values, task["series"], task["series_every"]) for _, values in task["cases"]]
+    memory. ``task``: rig (as a dict), keys, cases [(index, values)], series, series_every, and
+    the sweep's fingerprint (optional: the rig is then read once per worker)."""
+    rig = _chunk_rig(task)
+    rows = run_cases(rig, task["keys"], [values for _, values in task["cases"]], task["series"], task["series_every"])
     return {
         "chunk": task["chunk"],
         "case": [i for i, _ in task["cases"]],
@@ -438,6 +504,17 @@ def run_chunk(task: dict) -> dict:
 
 
 def _schema(spec: SweepSpec):
+    """The table's schema (built once per spec: every chunk's table needs it)."""
+    key = (id(spec.cases), len(spec.cases), spec.chunk_size, spec.series, spec.series_every)
+    cached = spec.__dict__.get("_schema")
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    schema = _build_schema(spec)
+    spec.__dict__["_schema"] = (key, schema)
+    return schema
+
+
+def _build_schema(spec: SweepSpec):
     import pyarrow as pa
 
     types = {"float": pa.float64(), "int": pa.int64(), "str": pa.string()}
@@ -559,18 +636,37 @@ def _prepare(spec: SweepSpec, out: Path, parts: Path, overwrite: bool) -> set[in
     return done
 
 
-def _assemble(spec: SweepSpec, out: Path, parts: Path) -> dict:
-    """Stream the part files, in case order, into ``out`` (atomically); return the status counts."""
+#: The chunk tables of a run kept in memory for the final table, up to this many bytes (the rest
+#: are read back from their part files), and the rows of the final table's row groups.
+KEPT_TABLE_BYTES = 64 * 2**20
+ROW_GROUP_ROWS = 65536
+
+
+def _assemble(spec: SweepSpec, out: Path, parts: Path, kept: dict | None = None) -> dict:
+    """Stream the chunks, in case order, into ``out`` (atomically); return the status counts.
+    ``kept``: chunk tables of this run still in memory (the others are read from the part files).
+    Chunks are gathered into row groups of about :data:`ROW_GROUP_ROWS` rows (a row group per
+    small chunk made writing the table cost more than reading it)."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     schema = _schema(spec)
+    kept = kept or {}
     counts: dict[str, int] = {}
     with atomic_output(out) as tmp, pq.ParquetWriter(tmp, schema) as writer:
+        group: list = []
+        rows = 0
         for i in range(spec.n_chunks):
-            t = pq.read_table(_chunk_path(parts, i)).replace_schema_metadata(schema.metadata)
+            t = kept.get(i)
+            if t is None:
+                t = pq.read_table(_chunk_path(parts, i)).replace_schema_metadata(schema.metadata)
             for s in t.column("status").to_pylist():
                 counts[s] = counts.get(s, 0) + 1
-            writer.write_table(t)
+            group.append(t)
+            rows += t.num_rows
+            if rows >= ROW_GROUP_ROWS or i == spec.n_chunks - 1:
+                writer.write_table(pa.concat_tables(group), row_group_size=max(rows, 1))
+                group, rows = [], 0
     shutil.rmtree(parts, ignore_errors=True)
     return counts
 
@@ -837,22 +933,28 @@ def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progr
     done = _prepare(spec, out, parts, overwrite)
     resumed = sum(len(spec.chunk(i)) for i in done)
     rig_dict = spec.rig.to_dict()
-    tasks = [{"chunk": i, "rig": rig_dict, "keys": list(spec.keys), "cases": spec.chunk(i),
+    tasks = [{"chunk": i, "fingerprint": fp, "rig": rig_dict, "keys": list(spec.keys), "cases": spec.chunk(i),
               "series": list(spec.series), "series_every": spec.series_every}
              for i in range(spec.n_chunks) if i not in done]
     results = _dask_results(client, tasks, scheduler, fp) if client else _local_results(tasks, workers, executor)
     finished = resumed
     worker_peaks: dict[str, int] = {}
+    kept: dict = {}  # this run's chunk tables, for the final table without reading them back
+    kept_bytes = 0
     if progress:
         progress(finished, spec.n_cases, resumed)
     for res in results:
-        _atomic_parquet(chunk_table(spec, res), _chunk_path(parts, res["chunk"]))
+        table = chunk_table(spec, res)
+        _atomic_parquet(table, _chunk_path(parts, res["chunk"]))
+        if kept_bytes + table.nbytes <= KEPT_TABLE_BYTES:
+            kept[res["chunk"]] = table
+            kept_bytes += table.nbytes
         if res["worker"] != f"{os.uname().nodename}:{os.getpid()}":
             worker_peaks[res["worker"]] = max(worker_peaks.get(res["worker"], 0), res["peak_rss"])
         finished += len(res["case"])
         if progress:
             progress(finished, spec.n_cases, resumed)
-    counts = _assemble(spec, out, parts)
+    counts = _assemble(spec, out, parts, kept)
     seconds = time.perf_counter() - start
     computed = spec.n_cases - resumed
     peak = _peak_rss_bytes() + sum(worker_peaks.values())
