@@ -99,17 +99,10 @@ def test_compare_sweeps_it_and_draws_it(rig, toy):
 
 
 def test_the_lockstep_runtime_runs_it_as_the_simulation_does(rig, toy):
-    from pamarm.runtime.backends import SimBackend
-    from pamarm.runtime.loop import run_loop
+    from sim_rig import RELAXED, run
 
-    r = _toy_rig(rig, duration=0.5).replace(safety={"frame_timeout": 0.5, "max_deadline_misses": 100000,
-                                                     "command_timeout": 5.0})
-    backend = SimBackend(r, lockstep=True)
-    try:
-        backend.open(r.controller.sample_period, r.safety.command_timeout)
-        report = run_loop(r, backend)
-    finally:
-        backend.close()
+    r = _toy_rig(rig, duration=0.5).replace(safety=RELAXED)
+    report = run(r, lockstep=True)
     sim = simulate(r)
     assert report.safe_state is None and report.loops == len(sim)
     assert np.max(np.abs(report.data[:, 1] - sim["theta"])) < 1e-6  # float32 commands on the wire

@@ -152,21 +152,12 @@ def test_fixed_step_agrees_with_the_reference_on_the_presets(preset):
 
 
 def test_lockstep_runtime_reproduces_the_simulation_on_the_presets(preset):
-    from pamarm.runtime.backends import SimBackend
-    from pamarm.runtime.loop import run_loop
-    from pamarm.runtime.plant import RealtimePlant
+    from sim_rig import RELAXED, run
 
-    r = preset.replace(sim={"duration": 0.5}, safety={"frame_timeout": 0.5, "max_deadline_misses": 100000,
-                                                     "command_timeout": 5.0})
-    # compile (or load) the rig's plant functions here: the forked rig inherits them, so its answer to
+    # SimBackend.open compiles (or loads) the rig's plant before it forks the rig, so its answer to
     # HELLO does not wait for a compilation on a cold cache and a busy machine
-    RealtimePlant(r, None)
-    backend = SimBackend(r, lockstep=True)
-    try:
-        backend.open(r.controller.sample_period, r.safety.command_timeout)
-        report = run_loop(r, backend)
-    finally:
-        backend.close()
+    r = preset.replace(sim={"duration": 0.5}, safety=RELAXED)
+    report = run(r, lockstep=True)
     sim = simulate(r)
     assert report.safe_state is None and report.loops == len(sim)
     assert np.max(np.abs(report.data[:, 1] - sim["theta"])) < 1e-6

@@ -23,22 +23,8 @@ from pamarm.runtime.log import RunLog
 from pamarm.runtime.loop import run_loop
 from pamarm.runtime.plant import Fault, sleep_until
 from pamarm.sim.engine import simulate
+from sim_rig import RELAXED, run
 
-# relaxed watchdog for runs that must not trip on a loaded machine
-RELAXED = {"frame_timeout": 0.5, "max_deadline_misses": 100000, "command_timeout": 5.0}
-
-
-def run(rig, *, fault=None, lockstep=False, log_dir=None, **kw):
-    backend = SimBackend(rig, fault=fault, lockstep=lockstep)
-    log = RunLog(log_dir, {"backend": backend.name}) if log_dir else None
-    try:
-        backend.open(rig.controller.sample_period, rig.safety.command_timeout)
-        report = run_loop(rig, backend, log=log, **kw)
-    finally:
-        backend.close()
-        if log:
-            log.close()
-    return report
 
 
 def slow(rig, **safety):
