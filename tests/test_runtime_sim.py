@@ -9,6 +9,7 @@ watchdog's trip on the stall is checked and the rest of the test is skipped, say
 """
 
 import math
+import re
 import os
 import signal
 import threading
@@ -33,7 +34,13 @@ def slow(rig, **safety):
                        safety={"command_timeout": 0.5, **safety})
 
 # the watchdog's trips on timing, as a loaded machine may cause them before an injected fault
-TIMING_TRIPS = ("missing sensor frame", "late sensor frame", "in a row", "the rig reported error 3")
+TIMING_TRIPS = re.compile(r"missing sensor frame|late sensor frame|\d+ (deadline misses|samples) in a row|"
+                          r"the rig reported error 3")
+
+
+def timing_trip(reason) -> bool:
+    """Whether the safe state's reason is one of the watchdog's trips on timing."""
+    return reason is not None and TIMING_TRIPS.match(reason) is not None
 # how late a loaded machine may run the loop on top of the watchdog's own deadline: this shared
 # machine has descheduled a bare sleep loop for 120 ms (benchmarks/runtime_faults.py measures the
 # real figures at 1 kHz)
@@ -90,7 +97,7 @@ def check_safe(report, rig, needle, log_dir=None, after=None, budget=None):
     assert report.safe_state_latency_us <= (period + SCHEDULING_SLACK) * 1e6
     assert not report.complete
     if (after is not None and (len(report.data) == 0 or report.data[-1, 0] < after - 1e-9 - period)
-            and report.safe_state.startswith(TIMING_TRIPS)):
+            and timing_trip(report.safe_state)):
         pytest.skip(f"the machine stalled for longer than the budget before the fault was injected; the "
                     f"watchdog tripped on the stall ({report.safe_state})")
     assert needle in report.safe_state, report.safe_state
@@ -141,7 +148,7 @@ def test_transport_delay_within_the_budget_is_counted_logged_and_survived(rig, t
     the log says so."""
     r = rig.replace(controller={"sample_period": 0.01}, sim={"duration": 0.5})
     report = run(r, fault=Fault("delay", 0.1, 0.03), log_dir=tmp_path)
-    if report.safe_state is not None and report.safe_state.startswith(TIMING_TRIPS):
+    if timing_trip(report.safe_state):
         pytest.skip(f"the machine stalled for longer than the budget on top of the delay ({report.safe_state})")
     assert report.safe_state is None and report.complete
     assert report.late_frames >= 30 and report.deadline_misses >= 30  # every frame from 0.1 s on
@@ -302,7 +309,7 @@ def test_a_host_stall_within_the_budget_is_survived_by_skipping_ahead(rig, monke
     stalling(monkeypatch, 200, 0.04)
     r = rig.replace(sim={"duration": 0.5})
     report = run(r, log_dir=tmp_path)
-    if report.safe_state is not None and report.safe_state.startswith(TIMING_TRIPS):
+    if timing_trip(report.safe_state):
         pytest.skip(f"the machine stalled for longer than the budget on top of the injected stall ({report.safe_state})")
     assert report.safe_state is None and report.complete
     assert report.skipped_frames >= 35 and report.loops + report.skipped_frames == len(simulate(r))
@@ -314,7 +321,7 @@ def test_the_strict_profile_trips_on_a_stall_the_budget_survives(rig, monkeypatc
     stalling(monkeypatch, 100, 0.01)
     r = rig.replace(sim={"duration": 0.3}, safety={"profile": "strict"})
     report = run(r)
-    assert report.safe_state is not None and report.safe_state.startswith(TIMING_TRIPS), report.safe_state
+    assert timing_trip(report.safe_state), report.safe_state
     assert report.loops <= 100  # at the stall at the latest (or at an earlier stall of the machine itself)
     assert report.summary(r)["watchdog"]["frame_timeout_s"] == 0.0008
 
