@@ -149,3 +149,16 @@ def test_the_muscle_table_is_cached_on_disk_and_a_bad_cache_is_rebuilt(rig, tmp_
     rebuilt = setup.muscle_table(params)
     np.testing.assert_array_equal(rebuilt.area, built.area)
     setup.muscle_table.cache_clear()
+
+
+def test_rotating_sin_and_cos_by_a_step_is_sin_and_cos_of_the_sum():
+    """The midpoint stage gets sin and cos of its mid angle by rotating the sample's by the half
+    step (:func:`pamarm.models.arm.rotate`); within 2 ulp of the library's, and exact fallback
+    for a turn beyond the series' range."""
+    from pamarm.models.arm import rotate
+
+    rng = np.random.default_rng(5)
+    for a in rng.uniform(-0.5, 2.5, 300):
+        for delta in (0.0, 1e-7, -3e-4, 2.5e-3, -1e-2, 1e-2, 0.3):
+            s, c = rotate(math.sin(a), math.cos(a), a, delta)
+            assert abs(s - math.sin(a + delta)) <= 4.5e-16 and abs(c - math.cos(a + delta)) <= 4.5e-16, (a, delta)

@@ -43,3 +43,32 @@ def test_first_order_update_is_exact():
     for _ in range(20):
         y = first_order_update(y, u, np.exp(-dt / tau))
     assert y == pytest.approx(u + (1.0 - u) * np.exp(-20 * dt / tau), rel=1e-13)
+
+
+def test_the_kernels_flow_with_precomputed_constants_is_the_specs_to_rounding():
+    """The fixed-step kernel's flow (constants folded once per run, divisions and square roots only
+    where the branch needs them) against the specification's form, on every branch and both ways."""
+    from pamarm.models.pneumatics import flow_constants, iso6358_mass_flow_fast
+
+    coefficient, inverse_span, laminar_slope = flow_constants(*ARGS)
+    b, beta = ARGS[1], ARGS[2]
+    up = 6e5
+    ratios = np.concatenate([np.linspace(0.0, 1.0, 2001), [b, beta, 1.0 - 1e-9], np.linspace(0.998, 1.0, 501)])
+    for r in ratios:
+        for source, chamber in ((up, r * up), (r * up, up)):
+            fast = iso6358_mass_flow_fast(source, chamber, coefficient, b, beta, inverse_span, laminar_slope)
+            spec = iso6358_mass_flow(source, chamber, *ARGS)
+            assert fast == pytest.approx(spec, rel=1e-12, abs=1e-22 * up), (r, source, chamber)
+    assert iso6358_mass_flow_fast(0.0, 0.0, coefficient, b, beta, inverse_span, laminar_slope) == 0.0
+
+
+def test_the_kernels_chamber_rate_with_one_division_is_the_specs_to_rounding():
+    from pamarm.models.pneumatics import chamber_pressure_rate_fast
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        p, v, a, xdot, mdot = rng.uniform(1e5, 7e5), rng.uniform(1e-6, 1e-4), rng.uniform(0, 2e-3), rng.normal(0, 0.1), \
+            rng.normal(0, 1e-3)
+        spec = chamber_pressure_rate(p, v, a, xdot, mdot, 1.2, 287.0, 293.0)
+        fast = chamber_pressure_rate_fast(p, v, a, xdot, mdot, 1.2, 287.0 * 293.0)
+        assert fast == pytest.approx(spec, rel=1e-11, abs=1e-9)

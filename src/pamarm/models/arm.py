@@ -15,10 +15,35 @@ def contractions(theta, neutral_contraction, pulley_radius, neutral_angle, total
 @jit
 def gravity_torque(theta, gravity_moment):
     """Gravity torque applied to the arm, −(M2 g l'G + m_L g l) sinθ (negative: it lowers the arm)."""
-    return -gravity_moment * math.sin(theta)
+    return gravity_torque_sin(math.sin(theta), gravity_moment)
+
+
+@jit
+def gravity_torque_sin(sin_theta, gravity_moment):
+    """:func:`gravity_torque` from sin θ."""
+    return -gravity_moment * sin_theta
+
+
+@jit
+def rotate(sin_a, cos_a, a, delta):
+    """(sin(a + δ), cos(a + δ)) from sin a and cos a: for |δ| ≤ 0.01 rad by the angle-sum formulas
+    with the series of sin δ and cos δ to δ⁹ (truncation below 1e-22), else by sin and cos of the sum.
+    A step of the arm turns its angle by a few milliradians: this is a tenth of the cost of sin."""
+    if abs(delta) <= 1e-2:
+        d2 = delta * delta
+        c = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))))
+        s = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0 - d2 * (1.0 / 362880.0)))))
+        return sin_a * c + cos_a * s, cos_a * c - sin_a * s
+    return math.sin(a + delta), math.cos(a + delta)
 
 
 @jit
 def potential_energy(theta, gravity_moment):
     """Gravitational potential energy (M2 g l'G + m_L g l)(1 − cosθ), zero hanging."""
-    return gravity_moment * (1.0 - math.cos(theta))
+    return potential_energy_cos(math.cos(theta), gravity_moment)
+
+
+@jit
+def potential_energy_cos(cos_theta, gravity_moment):
+    """:func:`potential_energy` from cos θ."""
+    return gravity_moment * (1.0 - cos_theta)

@@ -192,9 +192,10 @@ class MuscleTable:
         return np.linspace(self.eps_min, self.eps_max, self.n)
 
     def packed(self) -> np.ndarray:
-        """The table as a (5, n) float array for the kernel: a, b, Ka, kb, V."""
+        """The table as an (n, 5) float array for the kernel: a, b, Ka, kb, V of each grid point in
+        one row (an interpolation reads two neighbouring rows: one or two cache lines)."""
         return np.ascontiguousarray(
-            np.vstack([self.area, self.resistance, self.area_slope, self.resistance_slope, self.volume])
+            np.column_stack([self.area, self.resistance, self.area_slope, self.resistance_slope, self.volume])
         )
 
     def interpolate(self, eps):
@@ -266,8 +267,8 @@ TABLE_AREA, TABLE_RESISTANCE, TABLE_AREA_SLOPE, TABLE_RESISTANCE_SLOPE, TABLE_VO
 
 @jit
 def table_row(table, eps_min, inv_step, eps):
-    """Linear interpolation of the packed (5, n) table at ``eps`` (uniform grid, no search)."""
-    n = table.shape[1]
+    """Linear interpolation of the packed (n, 5) table at ``eps`` (uniform grid, no search)."""
+    n = table.shape[0]
     s = (eps - eps_min) * inv_step
     if s <= 0.0:
         i, w = 0, 0.0
@@ -276,11 +277,11 @@ def table_row(table, eps_min, inv_step, eps):
     else:
         i = int(s)
         w = s - i
-    a = table[0, i] + w * (table[0, i + 1] - table[0, i])
-    b = table[1, i] + w * (table[1, i + 1] - table[1, i])
-    ka = table[2, i] + w * (table[2, i + 1] - table[2, i])
-    kb = table[3, i] + w * (table[3, i + 1] - table[3, i])
-    v = table[4, i] + w * (table[4, i + 1] - table[4, i])
+    a = table[i, 0] + w * (table[i + 1, 0] - table[i, 0])
+    b = table[i, 1] + w * (table[i + 1, 1] - table[i, 1])
+    ka = table[i, 2] + w * (table[i + 1, 2] - table[i, 2])
+    kb = table[i, 3] + w * (table[i + 1, 3] - table[i, 3])
+    v = table[i, 4] + w * (table[i + 1, 4] - table[i, 4])
     return a, b, ka, kb, v
 
 

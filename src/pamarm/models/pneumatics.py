@@ -43,6 +43,43 @@ def iso6358_mass_flow(p_source, p_chamber, conductance, critical_ratio, laminar_
 
 
 @jit
+def flow_constants(conductance, critical_ratio, laminar_ratio, ref_density, ref_temperature, temperature):
+    """(C ρ0 sqrt(T0/T), 1/(1 − b), φ(β_lam)/(1 − β_lam)): the numbers of :func:`iso6358_mass_flow` that
+    depend only on the valve and the gas, computed once per run for :func:`iso6358_mass_flow_fast`."""
+    z = (laminar_ratio - critical_ratio) / (1.0 - critical_ratio)
+    return (conductance * ref_density * math.sqrt(ref_temperature / temperature), 1.0 / (1.0 - critical_ratio),
+            math.sqrt(1.0 - z * z) / (1.0 - laminar_ratio))
+
+
+@jit
+def iso6358_mass_flow_fast(p_source, p_chamber, coefficient, critical_ratio, laminar_ratio, inverse_span,
+                           laminar_slope):
+    """:func:`iso6358_mass_flow` with its constants precomputed (:func:`flow_constants`): the same
+    flow to rounding, and no division or square root but on the subsonic branch (the laminar one,
+    on which a chamber near its command spends most of a run, is ṁ = C ρ0 sqrt(T0/T) φ(β_lam)
+    (P_u − P_d)/(1 − β_lam))."""
+    if p_source >= p_chamber:
+        up, down, sign = p_source, p_chamber, coefficient
+    else:
+        up, down, sign = p_chamber, p_source, -coefficient
+    if up <= 0.0:
+        return 0.0
+    if down <= critical_ratio * up:
+        return sign * up
+    if down <= laminar_ratio * up:
+        z = (down / up - critical_ratio) * inverse_span
+        return sign * up * math.sqrt(1.0 - z * z)
+    return sign * (up - down) * laminar_slope
+
+
+@jit
+def chamber_pressure_rate_fast(pressure, volume, volume_slope, contraction_rate, mass_flow, polytropic_index,
+                               gas_rt):
+    """:func:`chamber_pressure_rate` with R T precomputed and one division: n (R T ṁ − P (dV/dx) ẋ)/V."""
+    return polytropic_index * (gas_rt * mass_flow - pressure * volume_slope * contraction_rate) / volume
+
+
+@jit
 def chamber_pressure_rate(pressure, volume, volume_slope, contraction_rate, mass_flow, polytropic_index, gas_constant, temperature):
     """dP/dt = (n R T / V) ṁ − (n P / V)(dV/dx) ẋ  (polytropic chamber, model_spec §5)."""
     return (polytropic_index * gas_constant * temperature / volume) * mass_flow - (

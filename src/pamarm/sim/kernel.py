@@ -86,7 +86,7 @@ def simulate_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield
         new_state, step_torques, new_work = advance(scheme, plant, driver, drive_substeps, table, state, held,
                                                     n_steps, sample, work)
         torques = sample_torques(plant, state, sample, step_torques)
-        energy = row_energy(plant, state, work, energy0)
+        energy = row_energy(plant, state, sample, work, energy0)
         if record:
             record_row(out, k, plant, state, sample, law_out, p_target[0], p_target[1], torques, work, energy,
                        frame.angle)

@@ -17,7 +17,7 @@ from pamarm._jit import jit
 from pamarm.models.arm import contractions, gravity_torque
 from pamarm.models.driver import DRIVER_AT_REST, DriverState
 from pamarm.models.muscle import muscle_state
-from pamarm.models.pneumatics import chamber_pressure_rate, iso6358_mass_flow
+from pamarm.models.pneumatics import chamber_pressure_rate_fast, flow_constants, iso6358_mass_flow_fast
 
 
 class Plant(NamedTuple):
@@ -61,6 +61,10 @@ class Plant(NamedTuple):
     angle_noise: float  # standard deviations of the sensor noise
     force_noise: float
     pressure_noise: float
+    flow_coefficient: float  # C ρ0 sqrt(T0/T) [kg/(s Pa)] (pamarm.models.pneumatics.flow_constants)
+    inverse_subsonic_span: float  # 1/(1 − b)
+    laminar_slope: float  # φ(β_lam)/(1 − β_lam)
+    gas_rt: float  # R T [J/kg]
 
 
 class PlantState(NamedTuple):
@@ -78,7 +82,8 @@ class PlantState(NamedTuple):
 
 
 class MuscleSample(NamedTuple):
-    """Both sides' muscle model at one state: forces [N], volumes with dead volume [m³], dV/dx [m²]."""
+    """Both sides' muscle model at one state: forces [N], volumes with dead volume [m³], dV/dx [m²];
+    and sin θ, cos θ of its angle (gravity's torque and potential energy)."""
 
     force_flexor: float
     force_extensor: float
@@ -86,6 +91,8 @@ class MuscleSample(NamedTuple):
     volume_extensor: float
     slope_flexor: float
     slope_extensor: float
+    sin_theta: float
+    cos_theta: float
 
 
 class Held(NamedTuple):
@@ -123,6 +130,9 @@ def plant_record(rig, table) -> Plant:
     """Pack the rig's plant parameters (a :class:`~pamarm.params.Rig`, and its muscle table)."""
     m, a, pn, b, s = rig.muscle, rig.arm, rig.pneumatics, rig.brake, rig.sensors
     dt = rig.sim.dt
+    coefficient, inverse_span, laminar_slope = flow_constants(
+        pn.sonic_conductance, pn.critical_pressure_ratio, pn.laminar_ratio, pn.reference_density,
+        pn.reference_temperature, pn.gas_temperature)
     return Plant(
         dt=dt,
         sample_period=rig.controller.sample_period,
@@ -162,6 +172,10 @@ def plant_record(rig, table) -> Plant:
         angle_noise=s.angle_noise,
         force_noise=s.force_noise,
         pressure_noise=s.pressure_noise,
+        flow_coefficient=float(coefficient),
+        inverse_subsonic_span=float(inverse_span),
+        laminar_slope=float(laminar_slope),
+        gas_rt=pn.gas_constant * pn.gas_temperature,
     )
 
 
@@ -176,6 +190,13 @@ def initial_state(plant, p_flexor_gauge, p_extensor_gauge):
 @jit
 def muscle_sample(plant, table, theta, p_flexor, p_extensor):
     """The :class:`MuscleSample` at angle θ and absolute chamber pressures (model_spec §2, §3)."""
+    return muscle_sample_trig(plant, table, theta, p_flexor, p_extensor, math.sin(theta), math.cos(theta))
+
+
+@jit
+def muscle_sample_trig(plant, table, theta, p_flexor, p_extensor, sin_theta, cos_theta):
+    """:func:`muscle_sample` with sin θ and cos θ given (a step near a sample rotates them,
+    :func:`pamarm.models.arm.rotate`)."""
     e1, e2 = contractions(theta, plant.neutral_contraction, plant.pulley_radius, plant.neutral_angle,
                           plant.total_length)
     patm = plant.atmospheric_pressure
@@ -183,7 +204,7 @@ def muscle_sample(plant, table, theta, p_flexor, p_extensor):
                                  plant.total_length, plant.muscles_per_side, p_flexor - patm, e1)
     f2, v2, a2, _ = muscle_state(table, plant.eps_min, plant.eps_max, plant.inv_step, plant.fibre_stiffness,
                                  plant.total_length, plant.muscles_per_side, p_extensor - patm, e2)
-    return MuscleSample(f1, f2, v1 + plant.dead_volume, v2 + plant.dead_volume, a1, a2)
+    return MuscleSample(f1, f2, v1 + plant.dead_volume, v2 + plant.dead_volume, a1, a2, sin_theta, cos_theta)
 
 
 @jit
@@ -200,15 +221,15 @@ def arm_gravity(plant, theta):
 @jit
 def valve_flow(plant, p_source, p_chamber):
     """ISO 6358 mass flow from a valve outlet into its chamber [kg/s] (model_spec §5)."""
-    return iso6358_mass_flow(p_source, p_chamber, plant.conductance, plant.critical_ratio, plant.laminar_ratio,
-                             plant.ref_density, plant.ref_temperature, plant.temperature)
+    return iso6358_mass_flow_fast(p_source, p_chamber, plant.flow_coefficient, plant.critical_ratio,
+                                  plant.laminar_ratio, plant.inverse_subsonic_span, plant.laminar_slope)
 
 
 @jit
 def chamber_rate(plant, pressure, volume, slope, contraction_rate, mass_flow):
     """dP/dt of one chamber (polytropic, model_spec §5)."""
-    return chamber_pressure_rate(pressure, volume, slope, contraction_rate, mass_flow, plant.polytropic_index,
-                                 plant.gas_constant, plant.temperature)
+    return chamber_pressure_rate_fast(pressure, volume, slope, contraction_rate, mass_flow, plant.polytropic_index,
+                                      plant.gas_rt)
 
 
 @jit

@@ -330,7 +330,7 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
                                              pp.off_torque + state.yield_torque)
         work = Work(y[Y["work_muscle"]], y[Y["work_brake"]], y[Y["work_damping"]], work_stop)
         record_row(out, k, pp, state, sample, law_out, p_target[0], p_target[1], Torques(tau_m, tau_b, tau_d, tau_g, tau_s),
-                   work, row_energy(pp, state, work, energy0), frame.angle)
+                   work, row_energy(pp, state, sample, work, energy0), frame.angle)
         rows = k + 1
         if k == n_periods:
             break

@@ -77,7 +77,7 @@ def replay_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield, 
         new_state, step_torques, new_work = advance(scheme, plant, driver, drive_substeps, table, state, held,
                                                     n_steps, sample, work)
         torques = sample_torques(plant, state, sample, step_torques)
-        energy = row_energy(plant, state, work, energy0)
+        energy = row_energy(plant, state, sample, work, energy0)
         if record:
             record_row(out, k, plant, state, sample, law_out, p1, p2, torques, work, energy, frame.angle)
         step_sums = add_step(step_sums, k * plant.sample_period, state.theta, target, initial, band)

@@ -32,11 +32,11 @@ import math
 from typing import NamedTuple
 
 from pamarm._jit import jit
-from pamarm.models.arm import gravity_torque, potential_energy
+from pamarm.models.arm import gravity_torque_sin, potential_energy, rotate
 from pamarm.models.brake import coulomb_projection
 from pamarm.models.driver import driver_step
 from pamarm.models.pneumatics import first_order_update
-from pamarm.sim.model import PlantState, Torques, Work, chamber_rate, muscle_sample, valve_flow
+from pamarm.sim.model import PlantState, Torques, Work, chamber_rate, muscle_sample, muscle_sample_trig, valve_flow
 
 EULER, MIDPOINT = 0, 1
 #: ``sim.scheme`` names to the codes the compiled code branches on
@@ -50,7 +50,7 @@ def euler_step(plant, driver, s, held, m, work):
     dt = plant.dt
     inertia = plant.inertia
     tau_muscle = plant.pulley_radius * (m.force_flexor - m.force_extensor)
-    tau_gravity = gravity_torque(s.theta, plant.gravity_moment)
+    tau_gravity = gravity_torque_sin(m.sin_theta, plant.gravity_moment)
     tau_damping = -plant.joint_damping * s.omega
     omega_free = s.omega + dt * (tau_muscle + tau_gravity + tau_damping) / inertia
     capacity = plant.off_torque + s.yield_torque
@@ -118,9 +118,10 @@ def midpoint_stage(plant, table, h, s, held, m, yield_mid, decay_half, decay_ful
     pv1_mid = first_order_update(s.p_valve_flexor, held.valve_flexor, decay_half)
     pv2_mid = first_order_update(s.p_valve_extensor, held.valve_extensor, decay_half)
     # the arm: the muscles at the midpoint, trapezoidal damping, the brake projected with the mid capacity
-    mm = muscle_sample(plant, table, theta_mid, p1_mid, p2_mid)
+    sin_mid, cos_mid = rotate(m.sin_theta, m.cos_theta, s.theta, 0.5 * h * s.omega)
+    mm = muscle_sample_trig(plant, table, theta_mid, p1_mid, p2_mid, sin_mid, cos_mid)
     tau_muscle = radius * (mm.force_flexor - mm.force_extensor)
-    tau_gravity = gravity_torque(theta_mid, plant.gravity_moment)
+    tau_gravity = gravity_torque_sin(sin_mid, plant.gravity_moment)
     k = 0.5 * h * plant.joint_damping / inertia
     omega_free = (s.omega * (1.0 - k) + h * (tau_muscle + tau_gravity) / inertia) / (1.0 + k)
     capacity = plant.off_torque + yield_mid

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from pamarm._jit import jit
-from pamarm.models.arm import gravity_torque, potential_energy
+from pamarm.models.arm import gravity_torque_sin, potential_energy_cos
 from pamarm.models.brake import interp_map
 from pamarm.models.sensors import measure
 from pamarm.sim.model import Held, Torques, state_is_finite
@@ -87,16 +87,16 @@ def sample_torques(plant, state, sample, step):
     sample's state, and those of the brake and the end stops over the step that starts there (an
     implicit step applies them as one impulse, with no value at an instant)."""
     return Torques(plant.pulley_radius * (sample.force_flexor - sample.force_extensor),
-                   step.brake, -plant.joint_damping * state.omega, gravity_torque(state.theta, plant.gravity_moment),
-                   step.stop)
+                   step.brake, -plant.joint_damping * state.omega, gravity_torque_sin(sample.sin_theta, plant.gravity_moment), step.stop)
 
 
 @jit
-def row_energy(plant, state, work, energy0):
-    """(kinetic, potential, balance residual) of ``state`` with ``work`` done so far [J]: the
-    residual is kinetic + potential − initial − the work of every torque."""
+def row_energy(plant, state, sample, work, energy0):
+    """(kinetic, potential, balance residual) of ``state`` (``sample``: its
+    :class:`~pamarm.sim.model.MuscleSample`) with ``work`` done so far [J]: the residual is kinetic
+    + potential − initial − the work of every torque."""
     kinetic = 0.5 * plant.inertia * state.omega * state.omega
-    potential = potential_energy(state.theta, plant.gravity_moment)
+    potential = potential_energy_cos(sample.cos_theta, plant.gravity_moment)
     return kinetic, potential, kinetic + potential - energy0 - (work.muscle + work.brake + work.damping + work.stop)
 
 
