@@ -34,7 +34,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=integer(0, MAX_SEED), default=0, metavar="N",
                    help="seed of the random design (default 0)")
     p.add_argument("--design", choices=("lhs", "sobol"), default="lhs",
-                   help="random design: Latin hypercube or scrambled Sobol (scipy.stats.qmc; default lhs)")
+                   help="random design: Latin hypercube or scrambled Sobol (scipy.stats.qmc) (default lhs)")
     add_output_options(p, f"{TABLE} (finished chunks wait in {TABLE}.parts/ until the sweep is complete)",
                        required=True)
     add_parallel_options(p)

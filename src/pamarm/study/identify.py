@@ -34,6 +34,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from pamarm.params import SECTIONS, ParameterError, Rig
+from pamarm.study.designs import latin_hypercube
 
 DEFAULT_KEYS = ("pneumatics.sonic_conductance", "pneumatics.valve_time_constant", "pneumatics.valve_dead_time",
                 "arm.joint_damping", "brake.coil_time_constant")
@@ -429,9 +430,7 @@ def _starts(keys: list[Parameter], n: int, seed: int) -> list[np.ndarray]:
     out = [z0]
     if n <= 1 or not keys:
         return out
-    rng = np.random.default_rng(seed)
-    m = n - 1
-    u = (np.argsort(rng.random((m, len(keys))), axis=0) + rng.random((m, len(keys)))) / m
+    u = latin_hypercube(n - 1, len(keys), np.random.default_rng(seed))
     for row in u:
         z = []
         for k, ui in zip(keys, row):

@@ -44,6 +44,7 @@ from pamarm.params import (MAX_STEPS_PER_SAMPLE, ParameterError, field_metadata,
                            rig_from_dict)
 from pamarm.params import _validate as validate_fields
 from pamarm.sim import signals as S
+from pamarm.study.designs import latin_hypercube
 
 MAX_CASES = 10_000_000
 #: Bumped whenever the meaning of a row changes within a version (a sweep started by older code
@@ -202,18 +203,19 @@ def parse_sample(text: str) -> SampleRange:
 
 
 def sample_points(ranges: Sequence[SampleRange], n: int, seed: int, design: str) -> list[tuple]:
-    """``n`` points of a Latin hypercube or a scrambled Sobol sequence (scipy.stats.qmc), scaled."""
+    """``n`` points of a Latin hypercube (:func:`pamarm.study.designs.latin_hypercube`) or a
+    scrambled Sobol sequence (scipy.stats.qmc), scaled."""
     if design not in DESIGNS:
         raise ParameterError(f"--design {excerpt(design)} is not one of {', '.join(DESIGNS)}")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
         raise ParameterError(f"--seed {excerpt(seed)}: expected an integer in [0, {MAX_SEED}]")
-    from scipy.stats import qmc
-
     d = len(ranges)
     if design == "lhs":
-        u = qmc.LatinHypercube(d=d, seed=seed).random(n)
+        u = latin_hypercube(n, d, np.random.default_rng(seed))
     else:
         import warnings
+
+        from scipy.stats import qmc
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # scipy warns when n is not a power of two
