@@ -7,9 +7,14 @@ Compiled functions are cached on disk, release the GIL and are marked ``forceinl
 every helper into its caller, so the simulation's hot loop makes no calls, and parameters passed
 as named tuples cost nothing. (numba's own ``inline="always"`` inlines before type inference
 instead; it gives the same speed here but more than doubles the compile time of the kernel, so it
-is not used.) The one fast-math flag allowed is ``contract``: a multiply and an add may fuse into
-one rounding (an FMA instruction), which shortens the step's chain of dependent operations by
-about a tenth and changes results only in their last bits.
+is not used.) Two fast-math flags are allowed, each changing a result by at most one rounding of
+an operation: ``contract``, a multiply and an add may fuse into one rounding (an FMA instruction),
+which shortens the step's chain of dependent operations by about a tenth; and ``arcp``, a division
+may become a multiplication by the divisor's reciprocal, which LLVM then computes once for a
+divisor that the loop does not change (the inertia, the step, the pulley radius, the task's span):
+another tenth of the kernel. The flags that would let LLVM assume no NaN or infinity (the status
+checks look for them) or reorder sums (the batch kernel and ``simulate()`` would then round
+differently, and their results are compared bit for bit) are not used.
 """
 
 import os
@@ -50,7 +55,8 @@ else:
         return dispatcher
 
     def jit(fn=None, **kw):
-        opts = {"cache": True, "nogil": True, "error_model": "numpy", "forceinline": True, "fastmath": {"contract"}}
+        opts = {"cache": True, "nogil": True, "error_model": "numpy", "forceinline": True,
+                "fastmath": {"contract", "arcp"}}
         opts.update(kw)
         if fn is None:
             return lambda f: _cached(numba.njit(**opts)(f)) if opts["cache"] else numba.njit(**opts)(f)
