@@ -47,6 +47,7 @@ print(json.dumps({"times": times, "speed_integral_rad": r[4].speed_integral_rad}
 
 def export(rev: str, into: Path) -> Path:
     """``src`` of revision ``rev`` of this repository, unpacked under ``into``."""
+    into.mkdir(parents=True, exist_ok=True)
     archive = into / "src.tar"
     with open(archive, "wb") as fh:
         subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src"], stdout=fh, check=True)
