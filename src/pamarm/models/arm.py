@@ -28,7 +28,8 @@ def gravity_torque_sin(sin_theta, gravity_moment):
 def rotate(sin_a, cos_a, a, delta):
     """(sin(a + δ), cos(a + δ)) from sin a and cos a: for |δ| ≤ 0.01 rad by the angle-sum formulas
     with the series of sin δ and cos δ to δ⁹ (truncation below 1e-22), else by sin and cos of the sum.
-    A step of the arm turns its angle by a few milliradians: this is a tenth of the cost of sin."""
+    Half a step of the arm turns its angle by a few milliradians, so the midpoint stage takes its
+    gravity from the sample's sin and cos with a few multiplications instead of a call of sin."""
     if abs(delta) <= 1e-2:
         d2 = delta * delta
         c = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))))

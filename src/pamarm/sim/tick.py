@@ -86,8 +86,9 @@ def sample_torques(plant, state, sample, step):
     """The torques recorded at a control sample: those of the muscles, gravity and damping at the
     sample's state, and those of the brake and the end stops over the step that starts there (an
     implicit step applies them as one impulse, with no value at an instant)."""
-    return Torques(plant.pulley_radius * (sample.force_flexor - sample.force_extensor),
-                   step.brake, -plant.joint_damping * state.omega, gravity_torque_sin(sample.sin_theta, plant.gravity_moment), step.stop)
+    return Torques(plant.pulley_radius * (sample.force_flexor - sample.force_extensor), step.brake,
+                   -plant.joint_damping * state.omega, gravity_torque_sin(sample.sin_theta, plant.gravity_moment),
+                   step.stop)
 
 
 @jit
