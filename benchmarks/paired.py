@@ -50,9 +50,15 @@ def export(rev: str, into: Path) -> Path:
     into.mkdir(parents=True, exist_ok=True)
     archive = into / "src.tar"
     with open(archive, "wb") as fh:
-        subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src"], stdout=fh, check=True)
+        done = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src"], stdout=fh, stderr=subprocess.PIPE,
+                              text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"paired.py: cannot export {rev!r} from {ROOT.name}: {done.stderr.strip() or 'git failed'}")
     with tarfile.open(archive) as tar:
-        tar.extractall(into, filter="data")
+        try:
+            tar.extractall(into, filter="data")
+        except TypeError:  # Python before 3.11.4 has no extraction filters (the archive is this repository's own)
+            tar.extractall(into)
     return into / "src"
 
 
