@@ -53,7 +53,7 @@ def export(rev: str, into: Path) -> Path:
         done = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src"], stdout=fh, stderr=subprocess.PIPE,
                               text=True)
     if done.returncode != 0:
-        raise SystemExit(f"paired.py: cannot export {rev!r} from {ROOT.name}: {done.stderr.strip() or 'git failed'}")
+        raise SystemExit(f"paired.py: cannot export {rev!r} from this repository: {done.stderr.strip() or 'git failed'}")
     with tarfile.open(archive) as tar:
         try:
             tar.extractall(into, filter="data")
