@@ -1,6 +1,7 @@
 """Pneumatics of one side: valve lag, ISO 6358 flow, polytropic chamber (model_spec §5).
 
-All functions are pure and compiled; pressures are absolute unless named ``gauge``.
+All functions are pure and compiled, but for :func:`flow_constants` (called once per run); pressures
+are absolute unless named ``gauge``.
 """
 
 import math
@@ -42,10 +43,10 @@ def iso6358_mass_flow(p_source, p_chamber, conductance, critical_ratio, laminar_
     return sign * conductance * ref_density * up * math.sqrt(ref_temperature / temperature) * phi
 
 
-@jit
 def flow_constants(conductance, critical_ratio, laminar_ratio, ref_density, ref_temperature, temperature):
     """(C ρ0 sqrt(T0/T), 1/(1 − b), φ(β_lam)/(1 − β_lam)): the numbers of :func:`iso6358_mass_flow` that
-    depend only on the valve and the gas, computed once per run for :func:`iso6358_mass_flow_fast`."""
+    depend only on the valve and the gas, computed once per run (in Python: not compiled) for
+    :func:`iso6358_mass_flow_fast`."""
     z = (laminar_ratio - critical_ratio) / (1.0 - critical_ratio)
     return (conductance * ref_density * math.sqrt(ref_temperature / temperature), 1.0 / (1.0 - critical_ratio),
             math.sqrt(1.0 - z * z) / (1.0 - laminar_ratio))
