@@ -7,7 +7,7 @@ The plant is the kernel's between control samples, in continuous time (model_spe
 muscles' static model on the rig's muscle table, gravity, joint damping, the chambers' polytropic
 law fed by the ISO 6358 valve flow, and the valves' first-order lag. Its functions are those the
 simulation kernel runs (:func:`pamarm.sim.model.muscle_sample`, ``valve_flow``, ``chamber_rate``,
-:func:`pamarm.models.muscle.muscle_state`, :func:`pamarm.models.arm.gravity_torque`). Left out:
+:func:`pamarm.models.muscle.muscle_state`, :func:`pamarm.models.arm.gravity_torque_sin`). Left out:
 the MR brake's Coulomb torque (a stick-slip element has no linearisation; the brake enters as a
 viscous equivalent ``brake_damping`` [N m s/rad], the brake off by default, with its off-state
 torque neglected), the end stops, and the valve dead time unless ``dead_time_order`` asks for a
@@ -142,23 +142,23 @@ def _py(fn):
 
 def _functions():
     """The model functions as plain Python (numba's ``py_func``), as the reference solver calls them."""
-    from pamarm.models.arm import contractions, gravity_torque
+    from pamarm.models.arm import contractions, gravity_torque_sin
     from pamarm.models.muscle import muscle_state
     from pamarm.sim.model import chamber_rate, muscle_sample, valve_flow
 
-    return (_py(muscle_sample), _py(valve_flow), _py(chamber_rate), _py(gravity_torque), _py(contractions),
+    return (_py(muscle_sample), _py(valve_flow), _py(chamber_rate), _py(gravity_torque_sin), _py(contractions),
             _py(muscle_state))
 
 
 def plant_rates(op: OperatingPoint, x, u) -> np.ndarray:
     """dx/dt of the continuous plant (see the module docstring) at state ``x`` and input ``u``."""
-    muscle_sample, valve_flow, chamber_rate, gravity_torque, _, _ = _functions()
+    muscle_sample, valve_flow, chamber_rate, gravity_torque_sin, _, _ = _functions()
     p = op.plant
     patm = p.atmospheric_pressure
     theta, omega = float(x[0]), float(x[1])
     p1, p2, pv1, pv2 = (patm + float(v) for v in x[2:6])
     m = muscle_sample(p, op.table, theta, p1, p2)
-    torque = (p.pulley_radius * (m.force_flexor - m.force_extensor) + gravity_torque(theta, p.gravity_moment)
+    torque = (p.pulley_radius * (m.force_flexor - m.force_extensor) + gravity_torque_sin(m.sin_theta, p.gravity_moment)
               - (p.joint_damping + p.viscous_coefficient + op.brake_damping) * omega)
     xdot = p.pulley_radius * omega
     pmax = p.max_pressure

@@ -14,7 +14,7 @@ import math
 from typing import NamedTuple
 
 from pamarm._jit import jit
-from pamarm.models.arm import contractions, gravity_torque
+from pamarm.models.arm import contractions
 from pamarm.models.driver import DRIVER_AT_REST, DriverState
 from pamarm.models.muscle import muscle_state
 from pamarm.models.pneumatics import chamber_pressure_rate_fast, flow_constants, iso6358_mass_flow_fast
@@ -211,11 +211,6 @@ def muscle_sample_trig(plant, table, theta, p_flexor, p_extensor, sin_theta, cos
 def muscle_torque(plant, sample):
     """τ_m = r (F1 − F2)."""
     return plant.pulley_radius * (sample.force_flexor - sample.force_extensor)
-
-
-@jit
-def arm_gravity(plant, theta):
-    return gravity_torque(theta, plant.gravity_moment)
 
 
 @jit

@@ -38,6 +38,7 @@ from pamarm.control.laws import INITIAL_STATE
 from pamarm.control.registry import get_law
 from pamarm.control.laws import brake_law_step as _brake_law_step
 from pamarm.errors import ParameterError, PamarmError
+from pamarm.models.arm import gravity_torque_sin as _gravity_torque_sin
 from pamarm.models.arm import potential_energy as _potential_energy
 from pamarm.models.pneumatics import chamber_pressure_rate as _chamber_pressure_rate
 from pamarm.models.pneumatics import iso6358_mass_flow as _iso6358_mass_flow
@@ -48,7 +49,6 @@ from pamarm.sim.kernel import rows_metrics
 from pamarm.models.driver import DRIVER_AT_REST
 from pamarm.models.sensors import noise_draws as _noise_draws
 from pamarm.sim.model import Held, PlantState, Torques, Work
-from pamarm.sim.model import arm_gravity as _arm_gravity
 from pamarm.sim.model import initial_state as _initial_state
 from pamarm.sim.model import muscle_sample as _muscle_sample
 from pamarm.sim.result import SimulationResult, finish_run
@@ -68,7 +68,7 @@ chamber_pressure_rate = _py(_chamber_pressure_rate)
 iso6358_mass_flow = _py(_iso6358_mass_flow)
 muscle_sample = _py(_muscle_sample)
 noise_draws = _py(_noise_draws)
-arm_gravity = _py(_arm_gravity)
+gravity_torque_sin = _py(_gravity_torque_sin)
 initial_state = _py(_initial_state)
 # the control tick, as the kernel runs it
 check_status = _py(T.check_status)
@@ -138,7 +138,7 @@ class _Plant:
         """Muscle, gravity and damping torques and the muscle sample."""
         m = muscle_sample(self.p, self.table, theta, p1, p2)
         tau_m = self.p.pulley_radius * (m.force_flexor - m.force_extensor)
-        return tau_m, arm_gravity(self.p, theta), -self.p.joint_damping * omega, m
+        return tau_m, gravity_torque_sin(m.sin_theta, self.p.gravity_moment), -self.p.joint_damping * omega, m
 
     def at_upper(self, theta) -> bool:
         return theta >= self.p.angle_max - 1e-12

@@ -12,6 +12,4 @@ def latin_hypercube(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
 
     numpy alone: scipy.stats (whose ``qmc.LatinHypercube`` makes the same design) takes about a
     second to import, as long as the rest of a sweep process's start."""
-    if n < 1:
-        return np.empty((0, d))
     return (np.argsort(rng.random((n, d)), axis=0) + rng.random((n, d))) / n
