@@ -205,7 +205,7 @@ def jacobians(op: OperatingPoint) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
         conductance = valve_flow(p, pressure * (1.0 + _FLOW_STEP), pressure) / (pressure * _FLOW_STEP)
         sides.append((volume + p.dead_volume, area, stiffness, pressure, conductance))
     (v1, a1, s1, p1, g1), (v2, a2, s2, p2, g2) = sides
-    n, gas = p.polytropic_index, p.gas_constant * p.temperature
+    n, gas = p.polytropic_index, p.gas_rt
     A = np.zeros((6, 6))
     A[0, 1] = 1.0
     A[1, 0] = -(r * r * (s1 + s2) + p.gravity_moment * math.cos(op.angle)) / inertia

@@ -31,7 +31,9 @@ def iso6358_mass_flow(p_source, p_chamber, conductance, critical_ratio, laminar_
     """Mass flow [kg/s] from the valve outlet ``p_source`` into the chamber (negative: out).
 
     ṁ = C ρ0 P_u sqrt(T0/T_u) φ(P_d/P_u), bidirectional: the upstream side is the higher pressure
-    (model_spec §5, ISO 6358-1).
+    (model_spec §5, ISO 6358-1). The specification's form: every path runs
+    :func:`iso6358_mass_flow_fast` (through :func:`pamarm.sim.model.valve_flow`), which the tests
+    hold to this one.
     """
     if p_source >= p_chamber:
         up, down, sign = p_source, p_chamber, 1.0
@@ -82,7 +84,8 @@ def chamber_pressure_rate_fast(pressure, volume, volume_slope, contraction_rate,
 
 @jit
 def chamber_pressure_rate(pressure, volume, volume_slope, contraction_rate, mass_flow, polytropic_index, gas_constant, temperature):
-    """dP/dt = (n R T / V) ṁ − (n P / V)(dV/dx) ẋ  (polytropic chamber, model_spec §5)."""
+    """dP/dt = (n R T / V) ṁ − (n P / V)(dV/dx) ẋ  (polytropic chamber, model_spec §5); the
+    specification's form of :func:`chamber_pressure_rate_fast`, which every path runs."""
     return (polytropic_index * gas_constant * temperature / volume) * mass_flow - (
         polytropic_index * pressure / volume
     ) * volume_slope * contraction_rate

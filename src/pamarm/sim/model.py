@@ -39,13 +39,8 @@ class Plant(NamedTuple):
     inv_step: float
     angle_min: float  # end stops [rad]
     angle_max: float
-    conductance: float  # ISO 6358 C [m³/(s Pa)]
     critical_ratio: float  # b
     laminar_ratio: float  # β_lam
-    ref_density: float  # ρ0 [kg/m³]
-    ref_temperature: float  # T0 [K]
-    temperature: float  # T [K]
-    gas_constant: float  # R [J/(kg K)]
     polytropic_index: float  # n
     atmospheric_pressure: float  # [Pa]
     valve_time_constant: float  # τ_v [s]
@@ -61,7 +56,7 @@ class Plant(NamedTuple):
     angle_noise: float  # standard deviations of the sensor noise
     force_noise: float
     pressure_noise: float
-    flow_coefficient: float  # C ρ0 sqrt(T0/T) [kg/(s Pa)] (pamarm.models.pneumatics.flow_constants)
+    flow_coefficient: float  # ISO 6358 C ρ0 sqrt(T0/T) [kg/(s Pa)] (pamarm.models.pneumatics.flow_constants)
     inverse_subsonic_span: float  # 1/(1 − b)
     laminar_slope: float  # φ(β_lam)/(1 − β_lam)
     gas_rt: float  # R T [J/kg]
@@ -150,13 +145,8 @@ def plant_record(rig, table) -> Plant:
         inv_step=(table.n - 1) / (table.eps_max - table.eps_min),
         angle_min=a.angle_min,
         angle_max=a.angle_max,
-        conductance=pn.sonic_conductance,
         critical_ratio=pn.critical_pressure_ratio,
         laminar_ratio=pn.laminar_ratio,
-        ref_density=pn.reference_density,
-        ref_temperature=pn.reference_temperature,
-        temperature=pn.gas_temperature,
-        gas_constant=pn.gas_constant,
         polytropic_index=pn.polytropic_index,
         atmospheric_pressure=pn.atmospheric_pressure,
         valve_time_constant=pn.valve_time_constant,
@@ -172,9 +162,9 @@ def plant_record(rig, table) -> Plant:
         angle_noise=s.angle_noise,
         force_noise=s.force_noise,
         pressure_noise=s.pressure_noise,
-        flow_coefficient=float(coefficient),
-        inverse_subsonic_span=float(inverse_span),
-        laminar_slope=float(laminar_slope),
+        flow_coefficient=coefficient,
+        inverse_subsonic_span=inverse_span,
+        laminar_slope=laminar_slope,
         gas_rt=pn.gas_constant * pn.gas_temperature,
     )
 

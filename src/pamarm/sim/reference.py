@@ -40,8 +40,6 @@ from pamarm.control.laws import brake_law_step as _brake_law_step
 from pamarm.errors import ParameterError, PamarmError
 from pamarm.models.arm import gravity_torque_sin as _gravity_torque_sin
 from pamarm.models.arm import potential_energy as _potential_energy
-from pamarm.models.pneumatics import chamber_pressure_rate as _chamber_pressure_rate
-from pamarm.models.pneumatics import iso6358_mass_flow as _iso6358_mass_flow
 from pamarm.params import Rig
 from pamarm.sim import tick as T
 from pamarm.units import DEG_PER_RAD
@@ -49,8 +47,10 @@ from pamarm.sim.kernel import rows_metrics
 from pamarm.models.driver import DRIVER_AT_REST
 from pamarm.models.sensors import noise_draws as _noise_draws
 from pamarm.sim.model import Held, PlantState, Torques, Work
+from pamarm.sim.model import chamber_rate as _chamber_rate
 from pamarm.sim.model import initial_state as _initial_state
 from pamarm.sim.model import muscle_sample as _muscle_sample
+from pamarm.sim.model import valve_flow as _valve_flow
 from pamarm.sim.result import SimulationResult, finish_run
 from pamarm.sim.setup import Setup
 from pamarm.sim.status import STATUS_NONFINITE, STATUS_OK
@@ -64,8 +64,8 @@ def _py(fn):
 
 
 potential_energy = _py(_potential_energy)
-chamber_pressure_rate = _py(_chamber_pressure_rate)
-iso6358_mass_flow = _py(_iso6358_mass_flow)
+chamber_rate = _py(_chamber_rate)
+valve_flow = _py(_valve_flow)
 muscle_sample = _py(_muscle_sample)
 noise_draws = _py(_noise_draws)
 gravity_torque_sin = _py(_gravity_torque_sin)
@@ -187,17 +187,15 @@ class _Plant:
         else:
             tau_b = 0.0  # no power while held
             domega = 0.0
-        flow = (p.conductance, p.critical_ratio, p.laminar_ratio, p.ref_density, p.ref_temperature, p.temperature)
-        gas = (p.polytropic_index, p.gas_constant, p.temperature)
-        mdot1 = iso6358_mass_flow(s.p_valve_flexor, s.p_flexor, *flow)
-        mdot2 = iso6358_mass_flow(s.p_valve_extensor, s.p_extensor, *flow)
+        mdot1 = valve_flow(p, s.p_valve_flexor, s.p_flexor)
+        mdot2 = valve_flow(p, s.p_valve_extensor, s.p_extensor)
         xdot = p.pulley_radius * omega
         held = self.held
         return np.array(OdeState(
             theta=omega,
             omega=domega,
-            p_flexor=chamber_pressure_rate(s.p_flexor, m.volume_flexor, m.slope_flexor, xdot, mdot1, *gas),
-            p_extensor=chamber_pressure_rate(s.p_extensor, m.volume_extensor, m.slope_extensor, -xdot, mdot2, *gas),
+            p_flexor=chamber_rate(p, s.p_flexor, m.volume_flexor, m.slope_flexor, xdot, mdot1),
+            p_extensor=chamber_rate(p, s.p_extensor, m.volume_extensor, m.slope_extensor, -xdot, mdot2),
             p_valve_flexor=(held.valve_flexor - s.p_valve_flexor) / p.valve_time_constant,
             p_valve_extensor=(held.valve_extensor - s.p_valve_extensor) / p.valve_time_constant,
             yield_torque=(held.yield_command - s.yield_torque) / self.coil_time_constant,
