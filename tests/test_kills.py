@@ -286,10 +286,10 @@ def _alive(pid: int) -> bool:
     return state != "Z"  # a zombie has exited; only its parent has not collected it
 
 
-# long enough (1,000 cases in 250 chunks: well over a second on two idle cores) that the kill
-# lands while the workers compute
+# long enough (4,000 cases in 1,000 chunks: about 3.5 s on two idle cores, four times the latest
+# kill) that the kill lands while the workers compute
 SWEEP = ["sweep", "--duration", "1", "--sample", "task.load=4:12", "--sample", "brake.coil_time_constant=0.005:0.04",
-         "--n", "1000", "--seed", "5", "--chunk-size", "4", "--workers", "2", "--quiet", "--json"]
+         "--n", "4000", "--seed", "5", "--chunk-size", "4", "--workers", "2", "--quiet", "--json"]
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to find the worker processes")
@@ -324,18 +324,49 @@ def test_sweep_killed_at_a_random_moment_leaves_no_worker_and_resumes(tmp_path, 
                 os.kill(w, signal.SIGKILL)
         if proc.poll() is None:
             proc.kill()
-    if how == signal.SIGTERM:
-        assert proc.returncode == 143 and err.strip().endswith("run the same command again to resume"), err
-    else:
+    whole = out.exists() and not parts.exists()  # a much faster machine: the sweep had finished
+    if how == signal.SIGKILL:
         assert proc.returncode == -signal.SIGKILL
-    assert not out.exists() or pq.read_table(out).num_rows == 1000
+    elif whole:  # the handler covers the report; only the interpreter's exit is left unguarded
+        assert proc.returncode in (0, 143, -signal.SIGTERM), err
+    else:
+        assert proc.returncode == 143 and err.strip().endswith("run the same command again to resume"), err
+    assert not out.exists() or pq.read_table(out).num_rows == 4000
     for p in parts.glob("*.parquet"):  # every part left is whole (it has its fingerprint)
         assert W.read_fingerprint(p) is not None, p
     r = subprocess.run([*PAMARM, *SWEEP, "--out", str(out.parent)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert pq.read_table(out).num_rows == 1000 and not parts.exists()
+    assert pq.read_table(out).num_rows == 4000 and not parts.exists()
     assert not [p for p in out.parent.iterdir() if p.name.endswith(".tmp")]
 
+
+
+def test_a_sigterm_while_the_report_is_written_ends_in_143(tmp_path, capsys, monkeypatch):
+    """The sweep's SIGTERM handler stays until its report is written: a SIGTERM that lands after
+    the table is whole ends in 143 and one line saying the table is whole, not in the default
+    death by signal (which a faster machine met in the test above)."""
+    from pamarm.commands import sweep as C
+
+    landed = []
+    guard = signal.signal(signal.SIGTERM, lambda *a: landed.append("after the handler was restored"))
+
+    def report_then_term(args, report):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1.0)  # the handler runs between two bytecodes, well within this
+        landed.append("not raised")
+
+    monkeypatch.setattr(C, "_write_report", report_then_term)
+    out = tmp_path / "mc"
+    try:
+        code = main(["sweep", "--duration", "0.2", "--sample", "task.load=4:12", "--n", "4", "--workers", "1",
+                     "--quiet", "--out", str(out)])
+    finally:
+        restored = signal.signal(signal.SIGTERM, guard)
+    assert not landed and code == 143, landed
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"pamarm: terminated; the sweep had finished: its table {out / 'sweep.parquet'} is whole"], err
+    assert pq.read_table(out / "sweep.parquet").num_rows == 4
+    assert restored is not C._on_sigterm  # the handler is put back after the command
 
 def test_two_sweeps_into_one_output(tmp_path, capsys):
     """While a sweep runs, a second one into the same --out (the same arguments, forced with

@@ -92,20 +92,33 @@ def run(args) -> int:
     progress = progress_for(args, "sweep")
     if not args.scheduler:
         prepare(args, rig, batch=True)  # forked workers inherit the loaded kernels
+    # The handler stays until the report is written: a SIGTERM that lands after the table is whole
+    # still ends in 143 and one line, never in the default death by signal.
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    report = None
     try:
         report = W.run_sweep(spec, out, workers=args.workers, executor=args.executor, scheduler=args.scheduler,
                              overwrite=args.overwrite, allow_large=args.allow_large, progress=progress)
+        progress.close()
+        _write_report(args, report)
+        return _status(report, out)
     except KeyboardInterrupt as exc:
         progress.close()
         parts = W.parts_dir(out)
-        kept = f"the finished cases are kept in {parts}: run the same command again to resume" if parts.exists() \
-            else "nothing was kept"
+        if report is not None:
+            kept = f"the sweep had finished: its table {out} is whole"
+        elif parts.exists():
+            kept = f"the finished cases are kept in {parts}: run the same command again to resume"
+        else:
+            kept = "nothing was kept"
         sys.stderr.write(f"pamarm: {'terminated' if isinstance(exc, _Terminated) else 'interrupted'}; {kept}\n")
         return 143 if isinstance(exc, _Terminated) else 130
     finally:
         signal.signal(signal.SIGTERM, previous)
         progress.close()
+
+
+def _write_report(args, report) -> None:
     if args.json:
         sys.stdout.write(json.dumps(report.as_dict()) + "\n")
     else:
@@ -115,7 +128,6 @@ def run(args) -> int:
             + (f" ({report.resumed_cases} done before)" if report.resumed_cases else "")
             + f"; {report.computed_cases} computed in {report.seconds:.2f} s ({report.runs_per_s:.1f} runs/s, "
             f"{report.workers} {report.executor} workers); wrote {report.out}\n")
-    return _status(report, out)
 
 
 def _status(report, out: Path) -> int:
