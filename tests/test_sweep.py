@@ -142,7 +142,7 @@ def test_rerun_is_a_no_op_and_other_arguments_are_refused(tmp_path, capsys):
 
 def test_resume_after_sigkill_gives_the_uninterrupted_table(tmp_path):
     args = [sys.executable, "-m", "pamarm.cli", "sweep", "--duration", "1.0", "--sample", "task.load=4:12",
-            "--sample", "brake.coil_time_constant=0.005:0.04", "--n", "96", "--seed", "11", "--chunk-size", "2",
+            "--sample", "brake.coil_time_constant=0.005:0.04", "--n", "400", "--seed", "11", "--chunk-size", "2",
             "--workers", "2", "--quiet", "--json"]
     out = tmp_path / "killed"
     parts = W.parts_dir(out / "sweep.parquet")
@@ -161,16 +161,16 @@ def test_resume_after_sigkill_gives_the_uninterrupted_table(tmp_path):
         except ProcessLookupError:
             pass
     done_before = len(list(parts.glob("chunk-*.parquet")))
-    assert proc.returncode == -signal.SIGKILL and not (out / "sweep.parquet").exists() and 4 <= done_before < 48
+    assert proc.returncode == -signal.SIGKILL and not (out / "sweep.parquet").exists() and 4 <= done_before < 200
     resumed = subprocess.run([*args, "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     report = json.loads(resumed.stdout)
-    assert report["resumed_cases"] >= 2 * done_before and report["computed_cases"] == 96 - report["resumed_cases"]
+    assert report["resumed_cases"] >= 2 * done_before and report["computed_cases"] == 400 - report["resumed_cases"]
     clean = tmp_path / "clean"
     subprocess.run([*args[:-4], "--workers", "1", "--quiet", "--out", str(clean)], check=True, capture_output=True,
                    timeout=300)
     a, b = _table(out), _table(clean)
-    assert a.num_rows == 96 and same_table(a, b)
+    assert a.num_rows == 400 and same_table(a, b)
     assert a.schema.metadata == b.schema.metadata
     assert not parts.exists()
 
