@@ -15,8 +15,17 @@ divisor that the loop does not change (the inertia, the step, the pulley radius,
 another tenth of the kernel. The flags that would let LLVM assume no NaN or infinity (the status
 checks look for them) or reorder sums (the batch kernel and ``simulate()`` would then round
 differently, and their results are compared bit for bit) are not used.
+
+A compiled function is compiled twice over at most, for two kinds of caller. Compiled code calls
+it as a *callee*: numba builds it without the two wrappers it otherwise adds to every function (a
+CPython wrapper, which unboxes each field of each named-tuple argument and boxes the result, and a
+C wrapper), because nothing but compiled code calls it. Those wrappers were two fifths of the
+kernel's compile time on a first run, once for each of its sixty helpers. A call from Python (a
+test, the runtime, :func:`call`) goes to its *entry*, the same function built with its wrappers,
+on first use. Both are cached on disk under their own keys.
 """
 
+import inspect
 import os
 
 NOJIT = os.environ.get("PAMARM_NOJIT", "") not in ("", "0")
@@ -33,6 +42,11 @@ if NOJIT:
         return container
 
 else:
+    # numba colours its error messages with colorama when that is installed (pamarm's docs extra
+    # brings it), and builds such a message for each overload it tries and rejects while typing:
+    # some 8,000 times on a first run, each wrapping the standard streams anew. The messages it
+    # shows are the same without colour.
+    os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
     import numba
     from numba import literal_unroll  # noqa: F401 (re-exported)
     from numba.core.caching import FunctionCache
@@ -47,20 +61,56 @@ else:
         def _index_key(self, sig, codegen):
             return (*super()._index_key(sig, codegen), source_fingerprint())
 
-    def _cached(dispatcher):
-        try:
-            dispatcher._cache = _SourceKeyedCache(dispatcher.py_func)
-        except Exception:  # another numba's internals: keep its own cache
-            pass
-        return dispatcher
+    import threading
+
+    from numba.core.registry import CPUDispatcher
+
+    #: the last field of a cache key: which of the two builds it holds (see the module docstring)
+    CALLEE, ENTRY = "callee", "entry"
+
+    class _RoleKeyedCache(_SourceKeyedCache):
+        def __init__(self, py_func, role):
+            super().__init__(py_func)
+            self._role = role
+
+        def _index_key(self, sig, codegen):
+            return (*super()._index_key(sig, codegen), self._role)
+
+    class Compiled(CPUDispatcher):
+        """A function compiled for compiled callers, without wrappers; called from Python it runs
+        its :attr:`entry`, the same function with them."""
+
+        _entry = None
+        _entry_lock = threading.Lock()
+
+        def __call__(self, *args, **kwargs):
+            return (self._entry or self.entry)(*args, **kwargs)
+
+        @property
+        def entry(self) -> CPUDispatcher:
+            """The function as Python calls it (built, or loaded from the disk cache, on first use)."""
+            with self._entry_lock:
+                if self._entry is None:
+                    options = {k: v for k, v in self.targetoptions.items()
+                               if k not in ("no_cpython_wrapper", "no_cfunc_wrapper")}
+                    entry = CPUDispatcher(py_func=self.py_func, locals=self.locals, targetoptions=options)
+                    entry._cache = _RoleKeyedCache(self.py_func, ENTRY)
+                    self._entry = entry
+            return self._entry
 
     def jit(fn=None, **kw):
-        opts = {"cache": True, "nogil": True, "error_model": "numpy", "forceinline": True,
+        opts = {"nopython": True, "boundscheck": None, "nogil": True, "error_model": "numpy", "forceinline": True,
                 "fastmath": {"contract", "arcp"}}
-        opts.update(kw)
-        if fn is None:
-            return lambda f: _cached(numba.njit(**opts)(f)) if opts["cache"] else numba.njit(**opts)(f)
-        return _cached(numba.njit(**opts)(fn)) if opts["cache"] else numba.njit(**opts)(fn)
+        opts.update(kw, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
+        def compiled(f):
+            if not inspect.isfunction(f):
+                raise TypeError(f"jit: expected a Python function, got {type(f).__name__}")
+            d = Compiled(py_func=f, locals={}, targetoptions=opts)
+            d._cache = _RoleKeyedCache(f, CALLEE)
+            return d
+
+        return compiled if fn is None else compiled(fn)
 
 
 _FINGERPRINT: list = []
@@ -108,9 +158,18 @@ def call(fn, *args):
     key = (fn, _type_key(args))
     entry = _ENTRIES.get(key)
     if entry is None:
-        signature = tuple(fn.typeof_pyval(a) for a in args)
-        entry = _ENTRIES[key] = fn.compile(signature)  # loads it from the disk cache if it is there
+        entry = _ENTRIES[key] = entry_point(fn, args)
     return entry(*args)
+
+
+def entry_point(fn, args):
+    """The machine code of the compiled ``fn`` for arguments of the types of ``args``, as a Python
+    callable that skips numba's type resolution (built, or loaded from the disk cache, here); ``fn``
+    itself with ``PAMARM_NOJIT=1``."""
+    if NOJIT:
+        return fn
+    dispatcher = fn.entry
+    return dispatcher.compile(tuple(dispatcher.typeof_pyval(a) for a in args))
 
 
 def is_cached(fn) -> bool:
@@ -119,7 +178,7 @@ def is_cached(fn) -> bool:
     if NOJIT:
         return True
     try:
-        index = fn._cache._cache_file._load_index()  # empty when the file's source changed
-        return any(key[-1] == source_fingerprint() for key in index)
+        index = fn.entry._cache._cache_file._load_index()  # empty when the file's source changed
+        return any(key[-2:] == (source_fingerprint(), ENTRY) for key in index)
     except Exception:  # another numba's internals: assume it is
         return True

@@ -20,7 +20,7 @@ sample; a ``fresh`` row (just reset by the caller) is only sensed.
 
 from __future__ import annotations
 
-from pamarm._jit import NOJIT, jit
+from pamarm._jit import NOJIT, entry_point, jit
 from pamarm.models.sensors import NO_NOISE, NoiseDraws
 from pamarm.models.driver import DriverState
 from pamarm.sim.model import Plant, PlantState, Work, muscle_sample
@@ -181,4 +181,4 @@ def step_rows_entry(args):
     Python with ``PAMARM_NOJIT=1``."""
     if NOJIT:
         return step_rows
-    return step_rows.compile(tuple(step_rows.typeof_pyval(a) for a in args))
+    return entry_point(step_rows, args)
