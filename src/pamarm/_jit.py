@@ -22,7 +22,10 @@ CPython wrapper, which unboxes each field of each named-tuple argument and boxes
 C wrapper), because nothing but compiled code calls it. Those wrappers were two fifths of the
 kernel's compile time on a first run, once for each of its sixty helpers. A call from Python (a
 test, the runtime, :func:`call`) goes to its *entry*, the same function built with its wrappers,
-on first use. Both are cached on disk under their own keys.
+on first use. Both are cached on disk under their own keys, and a callee build that is not there
+yet is taken from its entry's where the disk cache holds that. A function that both kinds of
+caller use on every run (the kernel that the batch kernel inlines, the brake law's dispatch that the
+runtime calls) is marked ``entry=True``: one build with the wrappers serves both, as before.
 """
 
 import inspect
@@ -67,6 +70,7 @@ else:
 
     #: the last field of a cache key: which of the two builds it holds (see the module docstring)
     CALLEE, ENTRY = "callee", "entry"
+    _WRAPPERS = ("no_cpython_wrapper", "no_cfunc_wrapper")
 
     class _RoleKeyedCache(_SourceKeyedCache):
         def __init__(self, py_func, role):
@@ -75,6 +79,19 @@ else:
 
         def _index_key(self, sig, codegen):
             return (*super()._index_key(sig, codegen), self._role)
+
+    class _CalleeCache(_RoleKeyedCache):
+        """The callee build's cache; where it has none, the entry's build on disk serves (it has
+        the wrappers, which a compiled caller does not use). An entry built in this process is on
+        disk already: it is saved when built."""
+
+        def __init__(self, py_func):
+            super().__init__(py_func, CALLEE)
+            self._entry_cache = _RoleKeyedCache(py_func, ENTRY)
+
+        def load_overload(self, sig, target_context):
+            cres = super().load_overload(sig, target_context)
+            return self._entry_cache.load_overload(sig, target_context) if cres is None else cres
 
     class Compiled(CPUDispatcher):
         """A function compiled for compiled callers, without wrappers; called from Python it runs
@@ -91,23 +108,38 @@ else:
             """The function as Python calls it (built, or loaded from the disk cache, on first use)."""
             with self._entry_lock:
                 if self._entry is None:
-                    options = {k: v for k, v in self.targetoptions.items()
-                               if k not in ("no_cpython_wrapper", "no_cfunc_wrapper")}
+                    options = {k: v for k, v in self.targetoptions.items() if k not in _WRAPPERS}
                     entry = CPUDispatcher(py_func=self.py_func, locals=self.locals, targetoptions=options)
                     entry._cache = _RoleKeyedCache(self.py_func, ENTRY)
                     self._entry = entry
             return self._entry
 
-    def jit(fn=None, **kw):
+    class CompiledEntry(CPUDispatcher):
+        """A function that Python calls and compiled code calls too (a kernel that another kernel
+        inlines, the brake law's dispatch): one build, with the wrappers, serves both."""
+
+        @property
+        def entry(self) -> CPUDispatcher:
+            return self
+
+    def jit(fn=None, *, entry=False, **kw):
+        """numba's ``njit`` with pamarm's options (see the module docstring); ``entry=True`` for a
+        function called both from Python and from compiled code."""
         opts = {"nopython": True, "boundscheck": None, "nogil": True, "error_model": "numpy", "forceinline": True,
                 "fastmath": {"contract", "arcp"}}
-        opts.update(kw, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+        opts.update(kw)
+        if not entry:
+            opts.update(dict.fromkeys(_WRAPPERS, True))
 
         def compiled(f):
             if not inspect.isfunction(f):
                 raise TypeError(f"jit: expected a Python function, got {type(f).__name__}")
-            d = Compiled(py_func=f, locals={}, targetoptions=opts)
-            d._cache = _RoleKeyedCache(f, CALLEE)
+            if entry:
+                d = CompiledEntry(py_func=f, locals={}, targetoptions=opts)
+                d._cache = _RoleKeyedCache(f, ENTRY)
+            else:
+                d = Compiled(py_func=f, locals={}, targetoptions=opts)
+                d._cache = _CalleeCache(f)
             return d
 
         return compiled if fn is None else compiled(fn)

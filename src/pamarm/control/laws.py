@@ -297,7 +297,7 @@ if not NOJIT:
         return scope["dispatch"]
 
 
-@jit
+@jit(entry=True)
 def brake_law_step(law_id, law_fn, p, s, frame, map_voltage, map_yield):
     """One control sample of brake law ``law_id``: (:class:`LawOutput`, new :class:`LawState`).
     ``law_fn``: :func:`law_function` of the law (called only for a law registered elsewhere than

@@ -29,7 +29,7 @@ from pamarm.sim.status import STATUS_OK
 from pamarm.sim.tick import apply_commands, check_status, record_row, row_energy, sample_torques, sense
 
 
-@jit
+@jit(entry=True)
 def rows_metrics(out, rows, target, initial, band):
     """The :class:`~pamarm.metrics.Metrics` of the first ``rows`` recorded rows (NaN for fewer than
     two), by the same accumulators the kernel updates as it runs."""
@@ -45,7 +45,7 @@ def rows_metrics(out, rows, target, initial, band):
     return Metrics(jv, je, e2, overshoot, settling, rise, t90, final, final_error, peak, peak_cmd, energy, rms, ratio)
 
 
-@jit
+@jit(entry=True)
 def simulate_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield, law_id, law_fn, law_params, noise,
                     n_periods, steps_per_period, delay_periods, p_initial, p_target, scheme, ring, out, task):
     """Run ``n_periods`` control periods and score them. ``p_initial``, ``p_target``: (flexor,
