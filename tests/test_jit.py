@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import textwrap
 
 import pytest
 
@@ -68,7 +67,7 @@ print(json.dumps(out))
 
 @pytest.fixture
 def probe(tmp_path):
-    (tmp_path / "jitprobe.py").write_text(textwrap.dedent(MODULE))
+    (tmp_path / "jitprobe.py").write_text(MODULE)
 
     def run(steps, cache):
         env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / cache)}

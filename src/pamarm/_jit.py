@@ -19,8 +19,8 @@ differently, and their results are compared bit for bit) are not used.
 A compiled function is compiled twice over at most, for two kinds of caller. Compiled code calls
 it as a *callee*: numba builds it without the two wrappers it otherwise adds to every function (a
 CPython wrapper, which unboxes each field of each named-tuple argument and boxes the result, and a
-C wrapper), because nothing but compiled code calls it. Those wrappers were two fifths of the
-kernel's compile time on a first run, once for each of its sixty helpers. A call from Python (a
+C wrapper), because nothing but compiled code calls it. Building those wrappers, once for each of
+the kernel's sixty helpers, was about a third of a first run's compile (docs/performance.md). A call from Python (a
 test, the runtime, :func:`call`) goes to its *entry*, the same function built with its wrappers,
 on first use. Both are cached on disk under their own keys, and a callee build that is not there
 yet is taken from its entry's where the disk cache holds that. A function that both kinds of

@@ -179,6 +179,4 @@ def step_rows_entry(args):
     """The compiled :func:`step_rows` for arguments of the types of ``args``: a batch calls it
     directly at every step, without numba's type resolution (its arrays keep their types); plain
     Python with ``PAMARM_NOJIT=1``."""
-    if NOJIT:
-        return step_rows
     return entry_point(step_rows, args)
