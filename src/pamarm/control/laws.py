@@ -297,6 +297,34 @@ if not NOJIT:
         return scope["dispatch"]
 
 
+@jit
+def brake_law_command(law_id, law_fn, p, s, frame):
+    """:func:`brake_law_step` up to the drive map: (yield command [N m], the :class:`LawOutput`
+    with its voltage still 0, new :class:`LawState`).
+
+    It takes no array: a compiled function that holds an array across the call to ``law_fn``
+    (opaque to LLVM) keeps numba's reference count on the array around it, an atomic increment
+    and decrement of each of the drive map's two arrays at every control sample, which the kernel
+    (it inlines this function and calls :func:`with_voltage` itself) no longer pays."""
+    kinetic, elastic = vibration_energy(p, frame)
+    if law_id < N_BUILTIN:
+        torque, active = builtin_law_torque(law_id, p, s, frame, kinetic, elastic)
+    else:  # a law registered elsewhere: through its compiled function pointer (plain Python: its step)
+        torque, active = law_fn(p, s, frame, kinetic, elastic)
+    torque = min(max(torque, 0.0), p.max_torque)
+    yield_cmd = min(max(torque, 0.0), p.max_torque - p.off_torque)
+    # nominal first-order observer of the capacity the brake develops (used by switching laws)
+    estimate = p.off_torque + yield_cmd + p.estimate_decay * (s.capacity_estimate - p.off_torque - yield_cmd)
+    return yield_cmd, LawOutput(0.0, torque, active, kinetic, elastic), LawState(active, estimate)
+
+
+@jit
+def with_voltage(yield_cmd, out, map_voltage, map_yield):
+    """``out`` with the voltage that the inverse drive map gives ``yield_cmd``."""
+    return LawOutput(voltage_for_yield_torque(yield_cmd, map_voltage, map_yield), out.torque, out.active,
+                     out.kinetic_energy, out.elastic_energy)
+
+
 @jit(entry=True)
 def brake_law_step(law_id, law_fn, p, s, frame, map_voltage, map_yield):
     """One control sample of brake law ``law_id``: (:class:`LawOutput`, new :class:`LawState`).
@@ -307,17 +335,8 @@ def brake_law_step(law_id, law_fn, p, s, frame, map_voltage, map_yield):
     turned into a voltage by the inverse drive map; the capacity observer follows the yield command
     through the drive's nominal first-order lag.
     """
-    kinetic, elastic = vibration_energy(p, frame)
-    if law_id < N_BUILTIN:
-        torque, active = builtin_law_torque(law_id, p, s, frame, kinetic, elastic)
-    else:  # a law registered elsewhere: through its compiled function pointer (plain Python: its step)
-        torque, active = law_fn(p, s, frame, kinetic, elastic)
-    torque = min(max(torque, 0.0), p.max_torque)
-    yield_cmd = min(max(torque, 0.0), p.max_torque - p.off_torque)
-    # nominal first-order observer of the capacity the brake develops (used by switching laws)
-    estimate = p.off_torque + yield_cmd + p.estimate_decay * (s.capacity_estimate - p.off_torque - yield_cmd)
-    voltage = voltage_for_yield_torque(yield_cmd, map_voltage, map_yield)
-    return LawOutput(voltage, torque, active, kinetic, elastic), LawState(active, estimate)
+    yield_cmd, out, state = brake_law_command(law_id, law_fn, p, s, frame)
+    return with_voltage(yield_cmd, out, map_voltage, map_yield), state
 
 
 def law_parameters(rig: Rig, area_slope_flexor: float, area_slope_extensor: float, law: str | None = None,

@@ -17,7 +17,7 @@ ring and the output.
 import math
 
 from pamarm._jit import jit
-from pamarm.control.laws import INITIAL_STATE, brake_law_step
+from pamarm.control.laws import INITIAL_STATE, brake_law_command, with_voltage
 from pamarm.metrics import (NO_BALANCE, NO_BRAKE, NO_STEP, Metrics, _balance_pass, _brake_pass, _step_pass, add_balance,
                             add_brake, add_step, balance_result, brake_result, step_result)
 from pamarm.models.arm import potential_energy
@@ -78,7 +78,8 @@ def simulate_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield
             draws = NO_NOISE
         frame = sense(plant, state, sample, draws, previous_angle, velocity_mode)
         previous_angle = frame.angle
-        law_out, law_state = brake_law_step(law_id, law_fn, law_params, law_state, frame, map_voltage, map_yield)
+        yield_cmd, law_out, law_state = brake_law_command(law_id, law_fn, law_params, law_state, frame)
+        law_out = with_voltage(yield_cmd, law_out, map_voltage, map_yield)
         held, slot = apply_commands(plant, ring, slot, delay_periods, p_target[0], p_target[1], law_out.voltage,
                                     map_voltage, map_yield)
         # --- the plant to the next sample (the last row only reports the torques of a step from it) ---
