@@ -67,6 +67,17 @@ def test_random_designs_fill_the_box_and_are_seeded(design):
     assert not np.array_equal(pts, np.array(W.sample_points(ranges, 64, 8, design)))
 
 
+def test_sampled_values_are_the_design_scaled_with_integer_keys_rounded():
+    from pamarm.study.designs import latin_hypercube
+
+    load, seed = W.parse_sample("task.load=4:12"), W.parse_sample("sensors.seed=0:1000")
+    pts = W.sample_points([load, seed], 50, 3, "lhs")
+    u = latin_hypercube(50, 2, np.random.default_rng(3))
+    assert all(type(p[0]) is float and type(p[1]) is int for p in pts)
+    assert [p[0] for p in pts] == [load.lo + float(x) * (load.hi - load.lo) for x in u[:, 0]]
+    assert [p[1] for p in pts] == [int(round(seed.lo + float(x) * (seed.hi - seed.lo))) for x in u[:, 1]]
+
+
 def test_rows_equal_single_simulations_and_failures_are_recorded(tmp_path, capsys):
     out = tmp_path / "s"
     code = main(["sweep", *SHORT, "--param", "task.load=6,9.6", "--param", "brake.coil_time_constant=0.01,-1",

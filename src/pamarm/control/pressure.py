@@ -54,8 +54,11 @@ def table_values(table: MuscleTable, eps: float) -> tuple[float, float, float, f
     s = (e - table.eps_min) * ((n - 1) / (table.eps_max - table.eps_min))
     i = min(int(s), n - 2)
     w = s - i
-    return tuple(float(col[i] + w * (col[i + 1] - col[i]))
-                 for col in (table.area, table.resistance, table.area_slope, table.resistance_slope))
+    values = []
+    for col in (table.area, table.resistance, table.area_slope, table.resistance_slope):
+        lo = col.item(i)  # a Python float: NumPy's scalars make this four times slower
+        values.append(lo + w * (col.item(i + 1) - lo))
+    return tuple(values)
 
 
 def _solve2(a11: float, a12: float, a21: float, a22: float, b1: float, b2: float) -> tuple[float, float]:

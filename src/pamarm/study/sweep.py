@@ -220,14 +220,11 @@ def sample_points(ranges: Sequence[SampleRange], n: int, seed: int, design: str)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # scipy warns when n is not a power of two
             u = qmc.Sobol(d=d, scramble=True, seed=seed).random(n)
-    points = []
-    for row in u:
-        pt = []
-        for r, x in zip(ranges, row):
-            v = r.lo + float(x) * (r.hi - r.lo)
-            pt.append(int(round(v)) if _kind(_field_meta(r.key)) == "int" else v)
-        points.append(tuple(pt))
-    return points
+    columns = []
+    for r, x in zip(ranges, u.T):  # lo + x (hi − lo) elementwise: the same rounding as one by one
+        v = (r.lo + x * (r.hi - r.lo)).tolist()
+        columns.append([int(round(e)) for e in v] if _kind(_field_meta(r.key)) == "int" else v)
+    return list(zip(*columns))
 
 
 @dataclass
