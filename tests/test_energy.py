@@ -23,7 +23,9 @@ def _gained(r):
 def _check_signals_are_the_physics(r, rig):
     inertia, gm = rig.inertia, rig.gravity_moment
     assert np.allclose(r["kinetic_energy"], 0.5 * inertia * r["omega"] ** 2, rtol=1e-12, atol=0.0)
-    assert np.allclose(r["potential_energy"], gm * (1.0 - np.cos(r["theta"])), rtol=1e-12, atol=1e-15)
+    # cos θ is carried with the state, turned by each step (pamarm.sim.model.PlantState): within a
+    # few 1e-15 of the library's over a run, whence the absolute term
+    assert np.allclose(r["potential_energy"], gm * (1.0 - np.cos(r["theta"])), rtol=1e-12, atol=1e-14 * gm)
     works = r["work_muscle"] + r["work_brake"] + r["work_damping"] + r["work_stop"]
     assert np.allclose(r["energy_residual"], _gained(r) - works, rtol=0.0, atol=1e-12)
     # dissipative elements never give energy back

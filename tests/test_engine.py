@@ -162,3 +162,22 @@ def test_rotating_sin_and_cos_by_a_step_is_sin_and_cos_of_the_sum():
         for delta in (0.0, 1e-7, -3e-4, 2.5e-3, -1e-2, 1e-2, 0.3):
             s, c = rotate(math.sin(a), math.cos(a), a, delta)
             assert abs(s - math.sin(a + delta)) <= 4.5e-16 and abs(c - math.cos(a + delta)) <= 4.5e-16, (a, delta)
+
+
+@pytest.mark.parametrize("scheme,dt", [("midpoint", 1e-3), ("euler", 2e-4)])
+def test_the_carried_sin_and_cos_stay_those_of_the_angle(rig, scheme, dt):
+    """Each step turns the state's sin θ and cos θ by its change of angle, with no call of the
+    library at a control sample; the gravity torque and potential energy recorded, which use them,
+    stay those of the recorded angle: over two minutes of a lightly damped swing that then sticks,
+    and through impacts on an end stop (the angle set to the stop)."""
+    swing = rig.replace(controller={"law": "none"}, sim={"scheme": scheme, "dt": dt, "duration": 120.0},
+                        arm={"joint_damping": 0.0}, brake={"off_torque": 0.0, "viscous_coefficient": 0.0})
+    stop = rig.replace(controller={"law": "none"}, sim={"scheme": scheme, "dt": dt, "duration": 1.0},
+                       arm={"angle_max": 65.0 * DEG})
+    for case, moving in ((swing, 20000), (stop, 50)):
+        r = simulate(case)
+        gm, theta = case.gravity_moment, r["theta"]
+        assert np.count_nonzero(r["omega"]) > moving
+        assert np.max(np.abs(r["tau_gravity"] + gm * np.sin(theta))) < 1e-12 * gm
+        assert np.max(np.abs(r["potential_energy"] - gm * (1.0 - np.cos(theta)))) < 1e-12 * gm
+    assert r["work_stop"][-1] < -1e-3  # the stop took the impacts' energy

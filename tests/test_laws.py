@@ -75,3 +75,24 @@ def test_torque_is_clipped_and_voltage_in_range(rig):
 def test_no_brake_law_commands_nothing(rig):
     c, r = _controller(rig, law="none")
     assert c.step(frame(r.task.target, 50.0)) == 0.0
+
+
+
+def test_the_law_turns_the_encoder_angle_s_sin_and_cos_from_the_last_sample(rig):
+    """The law carries the last encoder angle's sin and cos and turns them by the change of angle
+    (the first sample, and a jump beyond 0.01 rad, take the library's): over a long walk of the
+    angle with jumps, they stay those of the angle, and so does the elastic energy, against a fresh
+    controller, whose first sample takes the library's sin."""
+    c, _ = _controller(rig)
+    rng = np.random.default_rng(3)
+    theta = 0.3
+    for k in range(20000):
+        theta += rng.normal(0.0, 2e-3) if k % 500 else rng.uniform(-0.3, 0.3)  # a jump every 500 samples
+        f = frame(theta, 1.0, 120.0, 60.0)
+        c.step(f)
+        assert abs(c.state.sin_angle - math.sin(theta)) < 1e-13 and abs(c.state.cos_angle - math.cos(theta)) < 1e-13
+        if k % 250 == 0:
+            fresh, _ = _controller(rig)
+            fresh.step(f)
+            assert c.output.elastic_energy == pytest.approx(fresh.output.elastic_energy, rel=1e-9, abs=1e-15)
+    assert c.state.angle == theta

@@ -306,11 +306,14 @@ def test_a_host_stall_leaves_a_lockstep_run_exact(rig, monkeypatch):
 def test_a_host_stall_within_the_budget_is_survived_by_skipping_ahead(rig, monkeypatch, tmp_path):
     """A 40 ms stall of the host at 1 kHz (within the 80 ms frame timeout): the loop answers the newest
     frame when it wakes, skipping the samples it could not answer, and the run goes on."""
-    stalling(monkeypatch, 200, 0.04)
+    calls = stalling(monkeypatch, 100, 0.04)
     r = rig.replace(sim={"duration": 0.5})
     report = run(r, log_dir=tmp_path)
     if timing_trip(report.safe_state):
         pytest.skip(f"the machine stalled for longer than the budget on top of the injected stall ({report.safe_state})")
+    if calls[0] < 100:  # the loop answered fewer samples than that: it skipped ahead past the rest
+        pytest.skip(f"the machine let {report.deadline_misses} of {report.samples} samples go unanswered: too loaded "
+                    "for the loop to reach the injected stall")
     assert report.safe_state is None and report.complete
     assert report.skipped_frames >= 35 and report.loops + report.skipped_frames == len(simulate(r))
     assert report.frame_age_max_us >= 40e3

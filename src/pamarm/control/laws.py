@@ -26,6 +26,7 @@ import numpy as np
 
 from pamarm._jit import NOJIT, call, jit
 from pamarm.control.registry import LAWS, LAWS_BY_ID, MAX_GAINS, BrakeLaw, FreeParameter, get_law, register_law
+from pamarm.models.arm import rotate
 from pamarm.models.brake import voltage_for_yield_torque
 from pamarm.models.driver import nominal_time_constant
 from pamarm.models.sensors import Frame
@@ -57,10 +58,15 @@ class LawParams(NamedTuple):
 
 
 class LawState(NamedTuple):
-    """The law's memory between samples: the latch and the estimated brake capacity [N m]."""
+    """The law's memory between samples: the latch and the estimated brake capacity [N m]; and the
+    last encoder angle [rad] with its sin and cos (NaN before the first sample), from which the
+    next sample's are turned (:func:`angle_trig`)."""
 
     active: float
     capacity_estimate: float
+    angle: float
+    sin_angle: float
+    cos_angle: float
 
 
 class LawOutput(NamedTuple):
@@ -73,8 +79,19 @@ class LawOutput(NamedTuple):
     elastic_energy: float
 
 
-INITIAL_STATE = LawState(0.0, 0.0)
+INITIAL_STATE = LawState(0.0, 0.0, math.nan, 0.0, 1.0)
 NO_OUTPUT = LawOutput(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@jit
+def angle_trig(s, angle):
+    """(sin, cos) of the encoder ``angle``: the last sample's (in ``s``) turned by the change of
+    angle when that is at most 0.01 rad (:func:`pamarm.models.arm.rotate`: a few multiplications, no
+    call of the library at every sample), else the library's."""
+    delta = angle - s.angle
+    if abs(delta) <= 1e-2:  # false for the first sample (NaN)
+        return rotate(s.sin_angle, s.cos_angle, s.angle, delta)
+    return math.sin(angle), math.cos(angle)
 
 
 @jit
@@ -86,10 +103,15 @@ def vibration_energy(p, frame):
     muscle model's own stiffness K_i = Ka_i P_i − kb_i (for the paper's straight-fibre muscle kb_i = 0:
     eq (4), K_i = Ka_i P_i); K_i floored at ``stiffness_floor`` (model_spec §16.15).
     """
-    theta = frame.angle
+    return vibration_energy_sin(p, frame, math.sin(frame.angle))
+
+
+@jit
+def vibration_energy_sin(p, frame, sin_theta):
+    """:func:`vibration_energy` with sin θ of the encoder angle given (:func:`angle_trig`)."""
     omega = frame.velocity
     kinetic = 0.5 * p.inertia * omega * omega
-    load_force = p.load_moment * math.sin(theta) / p.radius
+    load_force = p.load_moment * sin_theta / p.radius
     fe = frame.force_flexor - frame.force_extensor - load_force
     k1 = max(p.area_slope_flexor * frame.pressure_flexor - p.resistance_slope_flexor, p.stiffness_floor)
     k2 = max(p.area_slope_extensor * frame.pressure_extensor - p.resistance_slope_extensor, p.stiffness_floor)
@@ -306,7 +328,8 @@ def brake_law_command(law_id, law_fn, p, s, frame):
     (opaque to LLVM) keeps numba's reference count on the array around it, an atomic increment
     and decrement of each of the drive map's two arrays at every control sample, which the kernel
     (it inlines this function and calls :func:`with_voltage` itself) no longer pays."""
-    kinetic, elastic = vibration_energy(p, frame)
+    sin_angle, cos_angle = angle_trig(s, frame.angle)
+    kinetic, elastic = vibration_energy_sin(p, frame, sin_angle)
     if law_id < N_BUILTIN:
         torque, active = builtin_law_torque(law_id, p, s, frame, kinetic, elastic)
     else:  # a law registered elsewhere: through its compiled function pointer (plain Python: its step)
@@ -315,7 +338,7 @@ def brake_law_command(law_id, law_fn, p, s, frame):
     yield_cmd = min(max(torque, 0.0), p.max_torque - p.off_torque)
     # nominal first-order observer of the capacity the brake develops (used by switching laws)
     estimate = p.off_torque + yield_cmd + p.estimate_decay * (s.capacity_estimate - p.off_torque - yield_cmd)
-    return yield_cmd, LawOutput(0.0, torque, active, kinetic, elastic), LawState(active, estimate)
+    return yield_cmd, LawOutput(0.0, torque, active, kinetic, elastic), LawState(active, estimate, frame.angle, sin_angle, cos_angle)
 
 
 @jit

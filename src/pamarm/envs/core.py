@@ -235,8 +235,9 @@ class ArmBatch:
 
         patm = self.rig.pneumatics.atmospheric_pressure
         p1, p2 = patm + episode.p_initial[0], patm + episode.p_initial[1]
-        self.state[i] = (self.rig.task.initial_angle, 0.0, p1, p2, p1, p2, 0.0, DRIVER_AT_REST.current,
-                         DRIVER_AT_REST.integral)
+        theta0 = self.rig.task.initial_angle
+        self.state[i] = (theta0, 0.0, p1, p2, p1, p2, 0.0, DRIVER_AT_REST.current, DRIVER_AT_REST.integral,
+                         math.sin(theta0), math.cos(theta0))  # as pamarm.sim.model.plant_record starts them
         self.load[i] = (episode.inertia, episode.gravity_moment)
         self.target[i] = episode.scenario.target
         self.p_target[i] = episode.p_target

@@ -28,8 +28,9 @@ def gravity_torque_sin(sin_theta, gravity_moment):
 def rotate(sin_a, cos_a, a, delta):
     """(sin(a + δ), cos(a + δ)) from sin a and cos a: for |δ| ≤ 0.01 rad by the angle-sum formulas
     with the series of sin δ and cos δ to δ⁹ (truncation below 1e-22), else by sin and cos of the sum.
-    Half a step of the arm turns its angle by a few milliradians, so the midpoint stage takes its
-    gravity from the sample's sin and cos with a few multiplications instead of a call of sin."""
+    A step of the arm turns its angle by a few milliradians, so the compiled paths carry sin θ and
+    cos θ with the state and turn them by each step (and the brake law those of the encoder angle by
+    each sample's change): a few multiplications instead of a call of the library."""
     if abs(delta) <= 1e-2:
         d2 = delta * delta
         c = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))))

@@ -32,7 +32,7 @@ from pamarm.params import PamarmError, Rig
 from pamarm.runtime import protocol as P
 from pamarm.models.sensors import noise_draws
 from pamarm.sim import tick as T
-from pamarm.sim.model import NO_WORK, initial_state, muscle_sample
+from pamarm.sim.model import NO_WORK, initial_state, state_sample
 from pamarm.sim.schemes import advance as advance_plant
 
 
@@ -41,7 +41,7 @@ def sense(plant, table, state, noise, noise_row):
     """The sensor frame of ``state``, as the kernel's tick measures it; the velocity is the true
     sampled rate (the rig's own estimate: the host differentiates the encoder itself when its rig
     file asks for ``sensors.velocity = "difference"``)."""
-    sample = muscle_sample(plant, table, state.theta, state.p_flexor, state.p_extensor)
+    sample = state_sample(plant, table, state)
     return T.sense(plant, state, sample, noise_draws(noise, noise_row), math.nan, 0)
 
 
@@ -53,7 +53,7 @@ def advance(scheme, plant, driver, drive_substeps, table, state, ring, slot, del
     :func:`pamarm.sim.kernel.simulate_kernel` does within a period. Returns (state, next slot)."""
     held, slot = T.apply_commands(plant, ring, slot, delay_periods, p_flexor_cmd, p_extensor_cmd, brake_voltage,
                                   map_voltage, map_yield)
-    sample = muscle_sample(plant, table, state.theta, state.p_flexor, state.p_extensor)
+    sample = state_sample(plant, table, state)
     state, _, _ = advance_plant(scheme, plant, driver, drive_substeps, table, state, held, n_steps, sample, NO_WORK)
     return state, slot
 

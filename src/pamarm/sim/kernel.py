@@ -22,7 +22,7 @@ from pamarm.metrics import (NO_BALANCE, NO_BRAKE, NO_STEP, Metrics, _balance_pas
                             add_brake, add_step, balance_result, brake_result, step_result)
 from pamarm.models.arm import potential_energy
 from pamarm.models.sensors import NO_NOISE, NoiseDraws
-from pamarm.sim.model import NO_WORK, initial_state, muscle_sample
+from pamarm.sim.model import NO_WORK, initial_state, state_sample
 from pamarm.sim.schemes import advance
 from pamarm.sim.signals import COL
 from pamarm.sim.status import STATUS_OK
@@ -71,7 +71,7 @@ def simulate_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield
         if status != STATUS_OK:
             break
         # --- control sample: sensors, controller, held outputs ---
-        sample = muscle_sample(plant, table, state.theta, state.p_flexor, state.p_extensor)
+        sample = state_sample(plant, table, state)
         if noise.shape[0] > 0:  # read here, not in a helper: an array passed on costs a reference count
             draws = NoiseDraws(noise[k, 0], noise[k, 1], noise[k, 2], noise[k, 3], noise[k, 4])
         else:

@@ -60,11 +60,18 @@ class Plant(NamedTuple):
     inverse_subsonic_span: float  # 1/(1 − b)
     laminar_slope: float  # φ(β_lam)/(1 − β_lam)
     gas_rt: float  # R T [J/kg]
+    initial_sin: float  # sin θ0, cos θ0 (the carried sin and cos of PlantState start from these)
+    initial_cos: float
 
 
 class PlantState(NamedTuple):
     """The integrated state: angle, rate, chamber and valve-outlet pressures (absolute), yield
-    torque and the brake driver's state."""
+    torque and the brake driver's state; and sin θ and cos θ, carried with the angle.
+
+    A step turns sin θ and cos θ by its change of angle (:func:`pamarm.models.arm.rotate`: a few
+    multiplications for a turn of up to 0.01 rad, the library's sin and cos of the new angle for a
+    larger one) instead of calling the library at every control sample; the carried values stay
+    within a few units in the last place of sin θ and cos θ (``tests/test_engine.py``)."""
 
     theta: float
     omega: float
@@ -74,6 +81,8 @@ class PlantState(NamedTuple):
     p_valve_extensor: float
     yield_torque: float
     driver: DriverState
+    sin_theta: float
+    cos_theta: float
 
 
 class MuscleSample(NamedTuple):
@@ -166,6 +175,8 @@ def plant_record(rig, table) -> Plant:
         inverse_subsonic_span=inverse_span,
         laminar_slope=laminar_slope,
         gas_rt=pn.gas_constant * pn.gas_temperature,
+        initial_sin=math.sin(rig.task.initial_angle),
+        initial_cos=math.cos(rig.task.initial_angle),
     )
 
 
@@ -174,7 +185,14 @@ def initial_state(plant, p_flexor_gauge, p_extensor_gauge):
     """At rest at the initial angle, chambers and valve outlets at the initial pressures, brake off."""
     p1 = plant.atmospheric_pressure + p_flexor_gauge
     p2 = plant.atmospheric_pressure + p_extensor_gauge
-    return PlantState(plant.initial_angle, 0.0, p1, p2, p1, p2, 0.0, DRIVER_AT_REST)
+    return PlantState(plant.initial_angle, 0.0, p1, p2, p1, p2, 0.0, DRIVER_AT_REST, plant.initial_sin,
+                      plant.initial_cos)
+
+
+@jit
+def state_sample(plant, table, s):
+    """The :class:`MuscleSample` of state ``s``, with the sin θ and cos θ that it carries."""
+    return muscle_sample_trig(plant, table, s.theta, s.p_flexor, s.p_extensor, s.sin_theta, s.cos_theta)
 
 
 @jit

@@ -79,9 +79,12 @@ row_energy = _py(T.row_energy)
 brake_law_step = _py(_brake_law_step)
 
 
-#: The ODE's state: the plant's (but the current driver's, which the reference does not model) and
-#: the work integrals of the muscle, brake and damping torques.
-OdeState = namedtuple("OdeState", tuple(f for f in PlantState._fields if f != "driver")
+#: The plant's fields that are not the ODE's: the current driver's state (the reference does not
+#: model it) and the sin and cos that the fixed-step paths carry with the angle.
+NOT_INTEGRATED = ("driver", "sin_theta", "cos_theta")
+#: The ODE's state: the plant's integrated fields and the work integrals of the muscle, brake and
+#: damping torques.
+OdeState = namedtuple("OdeState", tuple(f for f in PlantState._fields if f not in NOT_INTEGRATED)
                       + ("work_muscle", "work_brake", "work_damping"))
 
 
@@ -118,7 +121,9 @@ def _sparsity() -> csc_matrix:
 
 def plant_state(y) -> PlantState:
     """The plant's part of the ODE state, as the control tick reads it."""
-    return PlantState(*(float(y[Y[f]]) for f in PlantState._fields if f != "driver"), DRIVER_AT_REST)
+    theta = float(y[Y["theta"]])
+    return PlantState(*(float(y[Y[f]]) for f in PlantState._fields if f not in NOT_INTEGRATED), DRIVER_AT_REST,
+                      math.sin(theta), math.cos(theta))
 
 
 class _Plant:
@@ -297,9 +302,8 @@ def simulate_reference(rig: Rig, *, law: str | None = None, method: str = "Radau
     y = np.zeros(Y_SIZE)
     start = initial_state(pp, *setup.p_initial)
     for f in PlantState._fields:
-        if f == "driver":
-            continue
-        y[Y[f]] = getattr(start, f)
+        if f not in NOT_INTEGRATED:
+            y[Y[f]] = getattr(start, f)
     work_stop = 0.0
     energy0 = potential_energy(y[Y["theta"]], pp.gravity_moment)
     plant.enter(plant.classify(y), y[Y["theta"]])

@@ -27,7 +27,7 @@ from pamarm.models.arm import potential_energy
 from pamarm.models.sensors import NO_NOISE
 from pamarm.sim import signals as S
 from pamarm.sim.kernel import run_metrics
-from pamarm.sim.model import NO_WORK, initial_state, muscle_sample
+from pamarm.sim.model import NO_WORK, initial_state, state_sample
 from pamarm.sim.schemes import advance
 from pamarm.sim.status import STATUS_OK
 from pamarm.sim.tick import apply_commands, check_status, record_row, row_energy, sample_torques, sense
@@ -66,7 +66,7 @@ def replay_kernel(plant, driver, drive_substeps, table, map_voltage, map_yield, 
         status = check_status(plant, state)
         if status != STATUS_OK:
             break
-        sample = muscle_sample(plant, table, state.theta, state.p_flexor, state.p_extensor)
+        sample = state_sample(plant, table, state)
         frame = sense(plant, state, sample, NO_NOISE, previous_angle, velocity_mode)
         previous_angle = frame.angle
         p1 = commands[k, 0]

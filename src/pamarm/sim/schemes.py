@@ -36,7 +36,7 @@ from pamarm.models.arm import gravity_torque_sin, potential_energy, rotate
 from pamarm.models.brake import coulomb_projection
 from pamarm.models.driver import driver_step
 from pamarm.models.pneumatics import first_order_update
-from pamarm.sim.model import PlantState, Torques, Work, chamber_rate, muscle_sample, muscle_sample_trig, valve_flow
+from pamarm.sim.model import PlantState, Torques, Work, chamber_rate, muscle_sample_trig, state_sample, valve_flow
 
 EULER, MIDPOINT = 0, 1
 #: ``sim.scheme`` names to the codes the compiled code branches on
@@ -76,12 +76,13 @@ def euler_step(plant, driver, s, held, m, work):
     pv1_new = first_order_update(s.p_valve_flexor, held.valve_flexor, plant.decay_valve)
     pv2_new = first_order_update(s.p_valve_extensor, held.valve_extensor, plant.decay_valve)
     yield_new, ds = driver_step(driver, s.driver, s.yield_torque, held.yield_command)
+    sin_new, cos_new = rotate(m.sin_theta, m.cos_theta, s.theta, theta_new - s.theta)
     # the stop changes ω impulsively from ω_pre = ω⁺ − dt τ_s/I to ω⁺: its work is the kinetic
     # energy it removes, ½I(ω⁺² − ω_pre²) = τ_s dt (ω⁺ + ω_pre)/2
     work = Work(work.muscle + tau_muscle * omega_new * dt, work.brake + tau_brake * omega_new * dt,
                 work.damping + tau_damping * omega_new * dt,
                 work.stop + tau_stop * (omega_new - 0.5 * dt * tau_stop / inertia) * dt)
-    return (PlantState(theta_new, omega_new, p1_new, p2_new, pv1_new, pv2_new, yield_new, ds),
+    return (PlantState(theta_new, omega_new, p1_new, p2_new, pv1_new, pv2_new, yield_new, ds, sin_new, cos_new),
             Torques(tau_muscle, tau_brake, tau_damping, tau_gravity, tau_stop), work)
 
 
@@ -161,7 +162,9 @@ def midpoint_stage(plant, table, h, s, held, m, yield_mid, decay_half, decay_ful
     tau_damping = -plant.joint_damping * omega_mean
     # work: I(ω⁺ − ω) = h Σ τ and Δθ = h (ω + ω⁺)/2, so the kinetic energy changes by Σ τ Δθ
     dtheta = theta_new - s.theta
-    state = PlantState(theta_new, omega_new, p1_new, p2_new, pv1_new, pv2_new, s.yield_torque, s.driver)
+    sin_new, cos_new = rotate(m.sin_theta, m.cos_theta, s.theta, dtheta)
+    state = PlantState(theta_new, omega_new, p1_new, p2_new, pv1_new, pv2_new, s.yield_torque, s.driver, sin_new,
+                       cos_new)
     return Stage(state, Torques(tau_muscle, tau_brake, tau_damping, tau_gravity, 0.0), tau_muscle * dtheta,
                  tau_brake * dtheta, tau_damping * dtheta, 0.0, event, at_stop)
 
@@ -173,8 +176,9 @@ def _at_rest(plant, stage, at_stop, s_before):
     other torques leave)."""
     st = stage.state
     theta = st.theta if math.isnan(at_stop) else at_stop
+    sin_t, cos_t = rotate(st.sin_theta, st.cos_theta, st.theta, theta - st.theta)
     state = PlantState(theta, 0.0, st.p_flexor, st.p_extensor, st.p_valve_flexor, st.p_valve_extensor,
-                       st.yield_torque, st.driver)
+                       st.yield_torque, st.driver, sin_t, cos_t)
     dtheta = theta - s_before.theta
     muscle_work = stage.torques.muscle * dtheta
     brake_work = min(stage.torques.brake * dtheta, 0.0)
@@ -205,7 +209,7 @@ def midpoint_step(plant, driver, drive_substeps, table, s, held, m, work):
     if stage.event >= 1.0:
         st = stage.state
         state = PlantState(st.theta, st.omega, st.p_flexor, st.p_extensor, st.p_valve_flexor, st.p_valve_extensor,
-                           yield_end, ds)
+                           yield_end, ds, st.sin_theta, st.cos_theta)
         return state, stage.torques, Work(work.muscle + stage.muscle_work, work.brake + min(stage.brake_work, 0.0),
                                           work.damping + stage.damping_work, work.stop)
     return midpoint_split(plant, table, s, held, m, work, stage, yield_mid, yield_end, ds)
@@ -228,16 +232,17 @@ def midpoint_split(plant, table, s, held, m, work, stage, yield_mid, yield_end, 
     rest, w_m1, w_b1, w_d1, w_s1 = _at_rest(plant, first, stage.at_stop, s)
     torques = first.torques
     if h1 <= 0.0:  # the event at the very start: the brake or the stop takes the little motion there was
-        rest = PlantState(s.theta if math.isnan(stage.at_stop) else stage.at_stop, 0.0, s.p_flexor, s.p_extensor,
-                          s.p_valve_flexor, s.p_valve_extensor, s.yield_torque, s.driver)
+        theta_rest = s.theta if math.isnan(stage.at_stop) else stage.at_stop
+        sin_r, cos_r = rotate(s.sin_theta, s.cos_theta, s.theta, theta_rest - s.theta)
+        rest = PlantState(theta_rest, 0.0, s.p_flexor, s.p_extensor, s.p_valve_flexor, s.p_valve_extensor,
+                          s.yield_torque, s.driver, sin_r, cos_r)
         w_m1 = w_b1 = w_d1 = w_s1 = 0.0
         if math.isnan(stage.at_stop):
             w_b1 = -0.5 * plant.inertia * s.omega * s.omega
         else:
             w_s1 = (-0.5 * plant.inertia * s.omega * s.omega + potential_energy(rest.theta, plant.gravity_moment)
                     - potential_energy(s.theta, plant.gravity_moment))
-    second = midpoint_stage(plant, table, h2, rest, held,
-                            muscle_sample(plant, table, rest.theta, rest.p_flexor, rest.p_extensor), yield_mid,
+    second = midpoint_stage(plant, table, h2, rest, held, state_sample(plant, table, rest), yield_mid,
                             math.exp(-0.5 * h2 / tau_v), math.exp(-h2 / tau_v))
     st = second.state
     theta, omega, w_s2 = st.theta, st.omega, 0.0
@@ -251,7 +256,9 @@ def midpoint_split(plant, table, s, held, m, work, stage, yield_mid, yield_end, 
         w_b2 = min(second.torques.brake * dtheta2, 0.0)
         w_s2 = (potential_energy(theta, plant.gravity_moment) - potential_energy(rest.theta, plant.gravity_moment)
                 - (second.torques.muscle + second.torques.damping) * dtheta2 - w_b2)
-    state = PlantState(theta, omega, st.p_flexor, st.p_extensor, st.p_valve_flexor, st.p_valve_extensor, yield_end, ds)
+    sin_t, cos_t = rotate(st.sin_theta, st.cos_theta, st.theta, theta - st.theta)
+    state = PlantState(theta, omega, st.p_flexor, st.p_extensor, st.p_valve_flexor, st.p_valve_extensor, yield_end, ds,
+                       sin_t, cos_t)
     # the step's torques as impulses averaged over it (the stop's: the momentum it removed)
     a1, a2 = h1 / h, h2 / h
     tau_stop = a2 * hold + ((-plant.inertia * s.omega / h) if not math.isnan(stage.at_stop) else 0.0)
@@ -270,7 +277,7 @@ def advance(scheme, plant, driver, drive_substeps, table, s, held, n_steps, m, w
     first = Torques(0.0, 0.0, 0.0, 0.0, 0.0)
     for j in range(n_steps):
         if j > 0:
-            m = muscle_sample(plant, table, s.theta, s.p_flexor, s.p_extensor)
+            m = state_sample(plant, table, s)
         if scheme == MIDPOINT:
             s, torques, work = midpoint_step(plant, driver, drive_substeps, table, s, held, m, work)
         else:

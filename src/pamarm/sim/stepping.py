@@ -23,14 +23,14 @@ from __future__ import annotations
 from pamarm._jit import NOJIT, entry_point, jit
 from pamarm.models.sensors import NO_NOISE, NoiseDraws
 from pamarm.models.driver import DriverState
-from pamarm.sim.model import Plant, PlantState, Work, muscle_sample
+from pamarm.sim.model import Plant, PlantState, Work, state_sample
 from pamarm.sim.schemes import advance
 from pamarm.sim.status import STATUS_OK
 from pamarm.sim.tick import apply_commands, check_status, sense
 
 #: Columns of a batch's state array: :class:`~pamarm.sim.model.PlantState`, the driver's flattened.
 STATE_FIELDS = ("theta", "omega", "p_flexor", "p_extensor", "p_valve_flexor", "p_valve_extensor", "yield_torque",
-                "driver_current", "driver_integral")
+                "driver_current", "driver_integral", "sin_theta", "cos_theta")
 N_STATE = len(STATE_FIELDS)
 #: Columns of the per-row totals: J_v [rad], J_e [rad s], the coil's Joule energy [J].
 TOTAL_FIELDS = ("speed_integral_rad", "difference_area_rad_s", "coil_energy_j")
@@ -62,7 +62,7 @@ if not NOJIT:
 @jit
 def unpack_state(rows, i):
     r = rows[i]
-    return PlantState(r[0], r[1], r[2], r[3], r[4], r[5], r[6], DriverState(r[7], r[8]))
+    return PlantState(r[0], r[1], r[2], r[3], r[4], r[5], r[6], DriverState(r[7], r[8]), r[9], r[10])
 
 
 @jit
@@ -76,6 +76,8 @@ def store_state(rows, i, s):
     rows[i, 6] = s.yield_torque
     rows[i, 7] = s.driver.current
     rows[i, 8] = s.driver.integral
+    rows[i, 9] = s.sin_theta
+    rows[i, 10] = s.cos_theta
 
 
 @jit
@@ -128,7 +130,7 @@ def step_rows(scheme, plant, driver, drive_substeps, table, map_voltage, map_yie
                 k = sample[i]
                 if k >= horizon:
                     break
-                m = muscle_sample(p, table, s.theta, s.p_flexor, s.p_extensor)
+                m = state_sample(p, table, s)
                 if j > 0:  # the sensors read every sample (a velocity by difference needs each reading)
                     previous_angle[i] = sense(p, s, m, _draws(noise, i, j - 1), previous_angle[i],
                                               velocity_mode).angle
@@ -154,7 +156,7 @@ def step_rows(scheme, plant, driver, drive_substeps, table, map_voltage, map_yie
             if code == STATUS_OK and sample[i] == horizon and trace.shape[1] > horizon:
                 # the last sample's row, with the torque of a step from it under the held commands
                 # (the kernel's last row has that of its law's last command)
-                m = muscle_sample(p, table, s.theta, s.p_flexor, s.p_extensor)
+                m = state_sample(p, table, s)
                 ring_copy = ring[i].copy()
                 held, _ = apply_commands(p, ring_copy, slot[i], delay_periods, commands[i, 0], commands[i, 1],
                                          commands[i, 2], map_voltage, map_yield)
@@ -164,7 +166,7 @@ def step_rows(scheme, plant, driver, drive_substeps, table, map_voltage, map_yie
             code = check_status(p, s)
         status[i] = code
         last = samples_per_action - 1 if not fresh[i] else 0
-        m = muscle_sample(p, table, s.theta, s.p_flexor, s.p_extensor)
+        m = state_sample(p, table, s)
         frame = sense(p, s, m, _draws(noise, i, last), previous_angle[i], velocity_mode)
         previous_angle[i] = frame.angle
         frames[i, 0] = frame.angle
