@@ -36,7 +36,8 @@ from scipy.sparse import csc_matrix
 from pamarm import metrics as M
 from pamarm.control.laws import INITIAL_STATE
 from pamarm.control.registry import get_law
-from pamarm.control.laws import brake_law_step as _brake_law_step
+from pamarm.control.laws import brake_law_command as _brake_law_command
+from pamarm.control.laws import with_voltage as _with_voltage
 from pamarm.errors import ParameterError, PamarmError
 from pamarm.models.arm import gravity_torque_sin as _gravity_torque_sin
 from pamarm.models.arm import potential_energy as _potential_energy
@@ -76,7 +77,14 @@ sense = _py(T.sense)
 apply_commands = _py(T.apply_commands)
 record_row = _py(T.record_row)
 row_energy = _py(T.row_energy)
-brake_law_step = _py(_brake_law_step)
+brake_law_command = _py(_brake_law_command)
+with_voltage = _py(_with_voltage)
+
+
+def brake_law_step(law_id, law_fn, p, s, frame, map_voltage, map_yield):
+    """:func:`pamarm.control.laws.brake_law_step` in plain Python, as its two parts."""
+    yield_cmd, out, state = brake_law_command(law_id, law_fn, p, s, frame)
+    return with_voltage(yield_cmd, out, map_voltage, map_yield), state
 
 
 #: The plant's fields that are not the ODE's: the current driver's state (the reference does not
