@@ -7,9 +7,10 @@ move it; two versions timed one after the other compare the machine's moments as
 Here both run at once, each pinned to its own core, the cores swapped every round, so a slow spell
 falls on both. Each process times ``--batches`` batches of ``--runs`` warm kernel runs of the
 paper case (the default rig) and reports the best and the median batch; the ratio of base to this
-tree is printed for both (above 1: this tree is faster). BASE is any git revision; its ``src`` is
-exported into a temporary folder and compiled into its own numba cache first (this takes a minute
-or two), as is this tree's.
+tree is printed for both (above 1: this tree is faster), and so is the median over the rounds of
+each round's ratio of the two medians (the two processes of a round ran at the same time). BASE is
+any git revision; its ``src`` is exported into a temporary folder and compiled into its own numba
+cache first (this takes a minute or two), as is this tree's.
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ def main() -> None:
             warm = argparse.Namespace(**{**vars(args), "batches": 1, "runs": 1})
             result(launch(trees[name], caches[name], None, warm))
         times: dict[str, list[float]] = {name: [] for name in trees}
+        round_ratios = []  # base / this of each round's median batches, both timed at once
         j_v = {}
         for r in range(args.rounds):
             if len(cores) >= 2:
@@ -110,6 +112,7 @@ def main() -> None:
             for name, d in done.items():
                 times[name] += d["times"]
                 j_v[name] = d["speed_integral_rad"]
+            round_ratios.append(statistics.median(done["base"]["times"]) / statistics.median(done["this"]["times"]))
         best = {n: min(t) for n, t in times.items()}
         median = {n: statistics.median(t) for n, t in times.items()}
         for name in trees:
@@ -119,6 +122,9 @@ def main() -> None:
         print(f"ratio {args.base} / this tree: best {best['base'] / best['this']:.3f}, "
               f"median {median['base'] / median['this']:.3f} "
               f"({'at the same time, one core each' if len(cores) >= 2 else 'in turns, one core'})")
+        # a slow spell falls on both processes of a round, so each round's ratio is a fair one
+        print(f"ratio of each round's medians: median {statistics.median(round_ratios):.3f}, "
+              f"from {min(round_ratios):.3f} to {max(round_ratios):.3f} over {len(round_ratios)} rounds")
 
 
 if __name__ == "__main__":
