@@ -164,6 +164,21 @@ def test_rotating_sin_and_cos_by_a_step_is_sin_and_cos_of_the_sum():
             assert abs(s - math.sin(a + delta)) <= 4.5e-16 and abs(c - math.cos(a + delta)) <= 4.5e-16, (a, delta)
 
 
+
+def test_turning_sin_and_cos_to_a_new_angle():
+    """:func:`pamarm.models.arm.turned_to`: within 4.5e-16 of the library's by the series for a turn
+    up to 0.01 rad, the library's own values of the new angle beyond that, and from nothing (NaN)."""
+    from pamarm.models.arm import turned_to
+
+    rng = np.random.default_rng(6)
+    for a in rng.uniform(-0.5, 2.5, 300):
+        for delta in (0.0, 1e-7, -3e-4, 2.5e-3, -1e-2, 1e-2):
+            s, c = turned_to(math.sin(a), math.cos(a), a, a + delta)
+            assert abs(s - math.sin(a + delta)) <= 4.5e-16 and abs(c - math.cos(a + delta)) <= 4.5e-16, (a, delta)
+        b = a + 0.3
+        assert turned_to(math.sin(a), math.cos(a), a, b) == (math.sin(b), math.cos(b))
+        assert turned_to(0.0, 1.0, math.nan, a) == (math.sin(a), math.cos(a))
+
 @pytest.mark.parametrize("scheme,dt", [("midpoint", 1e-3), ("euler", 2e-4)])
 def test_the_carried_sin_and_cos_stay_those_of_the_angle(rig, scheme, dt):
     """Each step turns the state's sin θ and cos θ by its change of angle, with no call of the

@@ -26,7 +26,7 @@ import numpy as np
 
 from pamarm._jit import NOJIT, call, jit
 from pamarm.control.registry import LAWS, LAWS_BY_ID, MAX_GAINS, BrakeLaw, FreeParameter, get_law, register_law
-from pamarm.models.arm import rotate
+from pamarm.models.arm import turned_to
 from pamarm.models.brake import voltage_for_yield_torque
 from pamarm.models.driver import nominal_time_constant
 from pamarm.models.sensors import Frame
@@ -60,7 +60,8 @@ class LawParams(NamedTuple):
 class LawState(NamedTuple):
     """The law's memory between samples: the latch and the estimated brake capacity [N m]; and the
     last encoder angle [rad] with its sin and cos (NaN before the first sample), from which the
-    next sample's are turned (:func:`angle_trig`)."""
+    next sample's are turned (:func:`pamarm.models.arm.turned_to`: a few multiplications, no call of
+    the library at every sample; the library's for a jump beyond 0.01 rad and for the first)."""
 
     active: float
     capacity_estimate: float
@@ -84,17 +85,6 @@ NO_OUTPUT = LawOutput(0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @jit
-def angle_trig(s, angle):
-    """(sin, cos) of the encoder ``angle``: the last sample's (in ``s``) turned by the change of
-    angle when that is at most 0.01 rad (:func:`pamarm.models.arm.rotate`: a few multiplications, no
-    call of the library at every sample), else the library's."""
-    delta = angle - s.angle
-    if abs(delta) <= 1e-2:  # false for the first sample (NaN)
-        return rotate(s.sin_angle, s.cos_angle, s.angle, delta)
-    return math.sin(angle), math.cos(angle)
-
-
-@jit
 def vibration_energy(p, frame):
     """(W_k, W_e) from sensor values, paper eqs (1)-(10).
 
@@ -108,7 +98,7 @@ def vibration_energy(p, frame):
 
 @jit
 def vibration_energy_sin(p, frame, sin_theta):
-    """:func:`vibration_energy` with sin θ of the encoder angle given (:func:`angle_trig`)."""
+    """:func:`vibration_energy` with sin θ of the encoder angle given."""
     omega = frame.velocity
     kinetic = 0.5 * p.inertia * omega * omega
     load_force = p.load_moment * sin_theta / p.radius
@@ -328,7 +318,7 @@ def brake_law_command(law_id, law_fn, p, s, frame):
     (opaque to LLVM) keeps numba's reference count on the array around it, an atomic increment
     and decrement of each of the drive map's two arrays at every control sample, which the kernel
     (it inlines this function and calls :func:`with_voltage` itself) no longer pays."""
-    sin_angle, cos_angle = angle_trig(s, frame.angle)
+    sin_angle, cos_angle = turned_to(s.sin_angle, s.cos_angle, s.angle, frame.angle)
     kinetic, elastic = vibration_energy_sin(p, frame, sin_angle)
     if law_id < N_BUILTIN:
         torque, active = builtin_law_torque(law_id, p, s, frame, kinetic, elastic)

@@ -68,7 +68,7 @@ class PlantState(NamedTuple):
     """The integrated state: angle, rate, chamber and valve-outlet pressures (absolute), yield
     torque and the brake driver's state; and sin θ and cos θ, carried with the angle.
 
-    A step turns sin θ and cos θ by its change of angle (:func:`pamarm.models.arm.rotate`: a few
+    A step turns sin θ and cos θ to its new angle (:func:`pamarm.models.arm.turned_to`: a few
     multiplications for a turn of up to 0.01 rad, the library's sin and cos of the new angle for a
     larger one) instead of calling the library at every control sample; the carried values stay
     within a few units in the last place of sin θ and cos θ (``tests/test_engine.py``)."""

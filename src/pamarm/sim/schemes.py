@@ -32,7 +32,7 @@ import math
 from typing import NamedTuple
 
 from pamarm._jit import jit
-from pamarm.models.arm import gravity_torque_sin, potential_energy, rotate
+from pamarm.models.arm import gravity_torque_sin, potential_energy, rotate, turned_to
 from pamarm.models.brake import coulomb_projection
 from pamarm.models.driver import driver_step
 from pamarm.models.pneumatics import first_order_update
@@ -76,7 +76,7 @@ def euler_step(plant, driver, s, held, m, work):
     pv1_new = first_order_update(s.p_valve_flexor, held.valve_flexor, plant.decay_valve)
     pv2_new = first_order_update(s.p_valve_extensor, held.valve_extensor, plant.decay_valve)
     yield_new, ds = driver_step(driver, s.driver, s.yield_torque, held.yield_command)
-    sin_new, cos_new = rotate(m.sin_theta, m.cos_theta, s.theta, theta_new - s.theta)
+    sin_new, cos_new = turned_to(m.sin_theta, m.cos_theta, s.theta, theta_new)
     # the stop changes ω impulsively from ω_pre = ω⁺ − dt τ_s/I to ω⁺: its work is the kinetic
     # energy it removes, ½I(ω⁺² − ω_pre²) = τ_s dt (ω⁺ + ω_pre)/2
     work = Work(work.muscle + tau_muscle * omega_new * dt, work.brake + tau_brake * omega_new * dt,
@@ -162,7 +162,7 @@ def midpoint_stage(plant, table, h, s, held, m, yield_mid, decay_half, decay_ful
     tau_damping = -plant.joint_damping * omega_mean
     # work: I(ω⁺ − ω) = h Σ τ and Δθ = h (ω + ω⁺)/2, so the kinetic energy changes by Σ τ Δθ
     dtheta = theta_new - s.theta
-    sin_new, cos_new = rotate(m.sin_theta, m.cos_theta, s.theta, dtheta)
+    sin_new, cos_new = turned_to(m.sin_theta, m.cos_theta, s.theta, theta_new)
     state = PlantState(theta_new, omega_new, p1_new, p2_new, pv1_new, pv2_new, s.yield_torque, s.driver, sin_new,
                        cos_new)
     return Stage(state, Torques(tau_muscle, tau_brake, tau_damping, tau_gravity, 0.0), tau_muscle * dtheta,
@@ -176,7 +176,7 @@ def _at_rest(plant, stage, at_stop, s_before):
     other torques leave)."""
     st = stage.state
     theta = st.theta if math.isnan(at_stop) else at_stop
-    sin_t, cos_t = rotate(st.sin_theta, st.cos_theta, st.theta, theta - st.theta)
+    sin_t, cos_t = turned_to(st.sin_theta, st.cos_theta, st.theta, theta)
     state = PlantState(theta, 0.0, st.p_flexor, st.p_extensor, st.p_valve_flexor, st.p_valve_extensor,
                        st.yield_torque, st.driver, sin_t, cos_t)
     dtheta = theta - s_before.theta
@@ -233,7 +233,7 @@ def midpoint_split(plant, table, s, held, m, work, stage, yield_mid, yield_end, 
     torques = first.torques
     if h1 <= 0.0:  # the event at the very start: the brake or the stop takes the little motion there was
         theta_rest = s.theta if math.isnan(stage.at_stop) else stage.at_stop
-        sin_r, cos_r = rotate(s.sin_theta, s.cos_theta, s.theta, theta_rest - s.theta)
+        sin_r, cos_r = turned_to(s.sin_theta, s.cos_theta, s.theta, theta_rest)
         rest = PlantState(theta_rest, 0.0, s.p_flexor, s.p_extensor, s.p_valve_flexor, s.p_valve_extensor,
                           s.yield_torque, s.driver, sin_r, cos_r)
         w_m1 = w_b1 = w_d1 = w_s1 = 0.0
@@ -256,7 +256,7 @@ def midpoint_split(plant, table, s, held, m, work, stage, yield_mid, yield_end, 
         w_b2 = min(second.torques.brake * dtheta2, 0.0)
         w_s2 = (potential_energy(theta, plant.gravity_moment) - potential_energy(rest.theta, plant.gravity_moment)
                 - (second.torques.muscle + second.torques.damping) * dtheta2 - w_b2)
-    sin_t, cos_t = rotate(st.sin_theta, st.cos_theta, st.theta, theta - st.theta)
+    sin_t, cos_t = turned_to(st.sin_theta, st.cos_theta, st.theta, theta)
     state = PlantState(theta, omega, st.p_flexor, st.p_extensor, st.p_valve_flexor, st.p_valve_extensor, yield_end, ds,
                        sin_t, cos_t)
     # the step's torques as impulses averaged over it (the stop's: the momentum it removed)
