@@ -196,3 +196,48 @@ def test_the_carried_sin_and_cos_stay_those_of_the_angle(rig, scheme, dt):
         assert np.max(np.abs(r["tau_gravity"] + gm * np.sin(theta))) < 1e-12 * gm
         assert np.max(np.abs(r["potential_energy"] - gm * (1.0 - np.cos(theta)))) < 1e-12 * gm
     assert r["work_stop"][-1] < -1e-3  # the stop took the impacts' energy
+
+
+def test_the_status_check_finds_any_non_finite_value_and_no_false_one(rig):
+    # one test of a sum of x - x stands for seven tests of x: each field's NaN or infinity must still
+    # be found, and finite values however large must not add up to a false alarm
+    from pamarm.sim.model import initial_state
+    from pamarm.sim.setup import Setup
+    from pamarm.sim.status import STATUS_NONFINITE, STATUS_OK
+    from pamarm.sim.tick import check_status
+
+    s = Setup(rig)
+    state = initial_state(s.plant, *s.p_initial)
+    assert check_status(s.plant, state) == STATUS_OK
+    fields = ("theta", "omega", "p_flexor", "p_extensor", "p_valve_flexor", "p_valve_extensor", "yield_torque")
+    for name in fields:
+        for bad in (math.nan, math.inf, -math.inf):
+            assert check_status(s.plant, state._replace(**{name: bad})) == STATUS_NONFINITE, (name, bad)
+    huge = state._replace(**{name: 1e308 for name in fields[1:]})  # the plain sum of these overflows
+    assert check_status(s.plant, huge) == STATUS_OK
+
+
+@pytest.mark.parametrize("driver", ["voltage", "current"])
+def test_a_period_drives_the_coil_by_its_driver_steps(rig, driver):
+    # the midpoint step's drive (a fast path for the voltage drive's one step a half step, loops for
+    # the current driver's sub-steps) must be 2 x drive_substeps driver steps from the state's
+    from pamarm.models.brake import interp_map
+    from pamarm.models.driver import driver_step
+    from pamarm.runtime.plant import advance
+    from pamarm.sim.model import initial_state
+    from pamarm.sim.setup import Setup
+
+    s = Setup(rig.replace(brake={"driver": driver}))
+    assert (s.drive_substeps == 1) == (driver == "voltage")
+    state = initial_state(s.plant, *s.p_initial)
+    for voltage in (0.0, 0.4 * s.map_voltage[-1], s.map_voltage[-1], 0.1 * s.map_voltage[-1]):
+        new, _ = advance(s.scheme, s.plant, s.driver, s.drive_substeps, s.packed_table, state, s.ring(), 0,
+                         s.delay_periods, *s.p_target, voltage, s.map_voltage, s.map_yield, 1)
+        command = interp_map(voltage, s.map_voltage, s.map_yield)
+        y, ds = state.yield_torque, state.driver
+        for _ in range(2 * s.drive_substeps):
+            y, ds = driver_step(s.driver, ds, y, command)
+        # (to a rounding: driver_step compiled on its own may fuse a multiply-add the kernel does not)
+        assert new.yield_torque == pytest.approx(y, rel=1e-13, abs=1e-15)
+        assert tuple(new.driver) == pytest.approx(tuple(ds), rel=1e-13, abs=1e-15)
+        state = new

@@ -277,6 +277,7 @@ def table_row(table, eps_min, inv_step, eps):
     else:
         i = int(s)
         w = s - i
+    i = max(i, 0)  # a no-op for a table of two rows or more; it tells the compiler i >= 0 (no wraparound)
     a = table[i, 0] + w * (table[i + 1, 0] - table[i, 0])
     b = table[i, 1] + w * (table[i + 1, 1] - table[i, 1])
     ka = table[i, 2] + w * (table[i + 1, 2] - table[i, 2])

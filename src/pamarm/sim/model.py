@@ -237,6 +237,9 @@ def chamber_rate(plant, pressure, volume, slope, contraction_rate, mass_flow):
 
 @jit
 def state_is_finite(s):
-    return (math.isfinite(s.theta) and math.isfinite(s.omega) and math.isfinite(s.p_flexor)
-            and math.isfinite(s.p_extensor) and math.isfinite(s.p_valve_flexor) and math.isfinite(s.p_valve_extensor)
-            and math.isfinite(s.yield_torque))
+    """Whether every integrated value of ``s`` is finite: x − x is 0 for a finite x and NaN for an
+    infinite or NaN one, so one test of the sum of the seven differences (which cannot overflow)
+    replaces seven tests and their branches."""
+    return math.isfinite((s.theta - s.theta) + (s.omega - s.omega) + (s.p_flexor - s.p_flexor)
+                         + (s.p_extensor - s.p_extensor) + (s.p_valve_flexor - s.p_valve_flexor)
+                         + (s.p_valve_extensor - s.p_valve_extensor) + (s.yield_torque - s.yield_torque))

@@ -34,7 +34,7 @@ from typing import NamedTuple
 from pamarm._jit import jit
 from pamarm.models.arm import gravity_torque_sin, potential_energy, rotate, turned_to
 from pamarm.models.brake import coulomb_projection
-from pamarm.models.driver import driver_step
+from pamarm.models.driver import DRIVER_VOLTAGE, driver_step
 from pamarm.models.pneumatics import first_order_update
 from pamarm.sim.model import PlantState, Torques, Work, chamber_rate, muscle_sample_trig, state_sample, valve_flow
 
@@ -200,11 +200,15 @@ def midpoint_step(plant, driver, drive_substeps, table, s, held, m, work):
     over the step. Returns (new state, torques of the step, work)."""
     h = plant.dt
     yield_mid, ds = s.yield_torque, s.driver
-    for _ in range(drive_substeps):
+    if driver.mode == DRIVER_VOLTAGE and drive_substeps == 1:  # the usual drive, without the loops' overhead
         yield_mid, ds = driver_step(driver, ds, yield_mid, held.yield_command)
-    yield_end = yield_mid
-    for _ in range(drive_substeps):
-        yield_end, ds = driver_step(driver, ds, yield_end, held.yield_command)
+        yield_end, ds = driver_step(driver, ds, yield_mid, held.yield_command)
+    else:
+        for _ in range(drive_substeps):
+            yield_mid, ds = driver_step(driver, ds, yield_mid, held.yield_command)
+        yield_end = yield_mid
+        for _ in range(drive_substeps):
+            yield_end, ds = driver_step(driver, ds, yield_end, held.yield_command)
     stage = midpoint_stage(plant, table, h, s, held, m, yield_mid, plant.decay_valve_half, plant.decay_valve)
     if stage.event >= 1.0:
         st = stage.state
