@@ -119,6 +119,21 @@ def test_identical_tables_whatever_workers_or_executor(tmp_path):
     assert not (tmp_path / "--workers_1" / "sweep.parquet.parts").exists()  # parts removed once assembled
 
 
+def test_the_report_has_the_rate_once_every_worker_is_busy(tmp_path, capsys):
+    # the steady rate counts the chunks after each worker's first: 6 chunks on 2 workers leave 4 of them;
+    # 2 chunks on 2 workers leave none to time, and the rate is 0
+    base = ["sweep", *SHORT, "--sample", "task.load=4:12", "--n", "12", "--seed", "1", "--workers", "2", "--quiet",
+            "--json"]
+    rates = {}
+    for size in (2, 6):
+        capsys.readouterr()
+        assert main([*base, "--chunk-size", str(size), "--out", str(tmp_path / f"c{size}")]) == 0
+        report = json.loads(capsys.readouterr().out)
+        assert report["chunks"] == 12 // size and report["computed_cases"] == 12
+        rates[size] = report["steady_runs_per_s"]
+    assert 0.0 < rates[2] < 1e6 and rates[6] == 0.0
+
+
 def test_progress_with_rate_and_eta_on_stderr(tmp_path, capsys):
     assert main(["sweep", *SHORT, "--param", "task.load=5:8:1", "--out", str(tmp_path / "p"),
                  "--workers", "1", "--chunk-size", "1"]) == 0

@@ -26,7 +26,9 @@ SWEEP_SAMPLES = (
 #: The targets on the 2-core development machine, idle, for the paper case at the default accuracy
 #: (docs/performance.md): upper bounds, except the speed-up and the sweep rate per core.
 TARGETS = {"single_run_ms": 0.5, "single_simulate_ms": 1.0, "speedup_vs_solve_ivp": 100.0, "first_run_s": 15.0,
-           "process_start_s": 1.5, "sweep_runs_per_s_per_core": 1000.0}
+           "process_start_s": 1.5, "sweep_runs_per_s_per_core": 1000.0, "sweep_steady_runs_per_s_per_core": 1000.0}
+#: the figures whose target is a lower bound
+AT_LEAST = ("speedup_vs_solve_ivp", "sweep_runs_per_s_per_core", "sweep_steady_runs_per_s_per_core")
 
 
 def add_parser(sub) -> None:
@@ -189,6 +191,7 @@ def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir:
         raise RuntimeError(f"pamarm sweep failed: {proc.stderr.strip()}")
     report = json.loads(proc.stdout)
     return {"sweep_runs_per_s": report["runs_per_s"], "sweep_runs_per_s_per_core": report["runs_per_s"] / report["workers"],
+            "sweep_steady_runs_per_s_per_core": report["steady_runs_per_s"] / report["workers"],
             "sweep_peak_mb": report["peak_mb"],
             "sweep_cases": report["cases"], "sweep_ok": report["ok"], "sweep_workers": report["workers"],
             "sweep_seconds": report["seconds"], "sweep_process_s": wall}
@@ -252,7 +255,7 @@ def report_lines(fig: dict, args) -> list[str]:
         if not paper:
             return "targets are for the 6 s paper case"
         target = TARGETS[key]
-        good = value >= target if key in ("speedup_vs_solve_ivp", "sweep_runs_per_s_per_core") else value <= target
+        good = value >= target if key in AT_LEAST else value <= target
         return f"{'meets' if good else 'misses'} the target, {'>=' if key.startswith(('speed', 'sweep')) else '<='} {target:g}"
 
     lines = [
@@ -279,4 +282,7 @@ def report_lines(fig: dict, args) -> list[str]:
                  f"{fig['sweep_workers']} workers ({fig['sweep_runs_per_s_per_core']:.0f} a core; "
                  f"{verdict('sweep_runs_per_s_per_core', fig['sweep_runs_per_s_per_core'])}), peak memory "
                  f"{fig['sweep_peak_mb']:.0f} MB")
+    lines.append(f"    once every worker is busy   {fig['sweep_steady_runs_per_s_per_core']:9.1f} runs/s a core (after each "
+                 f"worker's first chunk: no process start, pool or first imports; "
+                 f"{verdict('sweep_steady_runs_per_s_per_core', fig['sweep_steady_runs_per_s_per_core'])})")
     return lines

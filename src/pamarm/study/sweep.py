@@ -579,6 +579,10 @@ class SweepReport:
     chunks: int
     status_counts: dict
     cpu_s: float = 0.0  # CPU time of this process and its local workers (not of Dask workers)
+    # the rate once every worker has returned its first chunk: the cases of the later chunks over the
+    # time from then to the last one's result (no process start, pool or first imports in it); 0 for a
+    # sweep of fewer chunks than workers + 1
+    steady_runs_per_s: float = 0.0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -942,7 +946,14 @@ def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progr
     kept_bytes = 0
     if progress:
         progress(finished, spec.n_cases, resumed)
+    arrived, steady_cases, steady_start, steady_end = 0, 0, 0.0, 0.0
     for res in results:
+        arrived += 1
+        if arrived == workers:
+            steady_start = time.perf_counter()
+        elif arrived > workers:
+            steady_end = time.perf_counter()
+            steady_cases += len(res["case"])
         table = chunk_table(spec, res)
         _atomic_parquet(table, _chunk_path(parts, res["chunk"]))
         if kept_bytes + table.nbytes <= KEPT_TABLE_BYTES:
@@ -963,4 +974,5 @@ def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progr
         runs_per_s=computed / seconds if seconds > 0 else 0.0, peak_mb=peak / 2**20,
         workers=len(worker_peaks) if scheduler else workers, executor="dask" if scheduler else executor,
         chunks=spec.n_chunks, status_counts=counts, cpu_s=_cpu_seconds() - cpu0,
+        steady_runs_per_s=steady_cases / (steady_end - steady_start) if steady_cases and steady_end > steady_start else 0.0,
     )
