@@ -119,6 +119,37 @@ def test_identical_tables_whatever_workers_or_executor(tmp_path):
     assert not (tmp_path / "--workers_1" / "sweep.parquet.parts").exists()  # parts removed once assembled
 
 
+@pytest.mark.parametrize("kind, values", [
+    ("float64", [1.5, float("nan"), None, -0.0, 1e308, float("inf")]),
+    ("int64", [0, -3, None, 2**62]),
+    ("string", ["ok", "", None, "stopped at t = 1.0000 s: θ beyond the stop", "ünïcode"]),
+    ("list", [[0.1, 0.2], [], None, [float("nan")], [1.0] * 5]),
+    ("float64", []),
+    ("string", [None, None]),
+])
+def test_arrow_arrays_from_buffers_equal_pyarrows_own(kind, values):
+    import pyarrow as pa
+
+    arrow_type = pa.list_(pa.float64()) if kind == "list" else getattr(pa, kind)()
+    ours, theirs = W.arrow_array(values, arrow_type), pa.array(values, type=arrow_type)
+    ours.validate(full=True)
+    assert ours.type == theirs.type and ours.null_count == theirs.null_count
+    assert _nan_safe(ours.to_pylist()) == _nan_safe(theirs.to_pylist())  # NaN equal to NaN, -0.0 to -0.0
+    assert [str(v) for v in ours.to_pylist()] == [str(v) for v in theirs.to_pylist()]
+
+
+def test_a_sweep_process_does_not_import_pandas(tmp_path):
+    # pyarrow.array imports pandas on its first call (0.2-0.4 s of every sweep process); the chunk
+    # tables are built from buffers instead
+    code = ("import sys; from pamarm.cli import main; "
+            f"code = main(['sweep', '--duration', '0.1', '--n', '3', '--sample', 'task.load=4:12', '--workers', '1', "
+            f"'--quiet', '--out', {str(tmp_path / 's')!r}]); print(code, 'pandas' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[-2:] == ["0", "False"]
+    assert _table(tmp_path / "s").num_rows == 3
+
+
 def test_the_report_has_the_rate_once_every_worker_is_busy(tmp_path, capsys):
     # the steady rate counts the chunks after each worker's first: 6 chunks on 2 workers leave 4 of them;
     # 2 chunks on 2 workers leave none to time, and the rate is 0

@@ -539,7 +539,39 @@ def chunk_table(spec: SweepSpec, result: dict):
     for name in schema.names:
         if name not in data:
             data[name] = [r[name] for r in result["rows"]]
-    return pa.Table.from_pydict(data, schema=schema)
+    return pa.Table.from_arrays([arrow_array(data[f.name], f.type) for f in schema], schema=schema)
+
+
+def arrow_array(values: list, kind):
+    """The Arrow array of ``values`` (a list; None is null) of type ``kind``: float64, int64,
+    string, or a list of float64, built from NumPy buffers. ``pyarrow.array`` would give the same
+    array, but its first call in a process imports pandas to check for pandas objects (0.2-0.4 s,
+    more than a small sweep's compute)."""
+    import pyarrow as pa
+
+    n = len(values)
+    valid = np.fromiter((v is not None for v in values), dtype=bool, count=n)
+    nulls = n - int(valid.sum())
+    bitmap = pa.py_buffer(np.packbits(valid, bitorder="little")) if nulls else None
+    if pa.types.is_float64(kind) or pa.types.is_int64(kind):
+        dtype = np.float64 if pa.types.is_float64(kind) else np.int64
+        data = np.fromiter((0 if v is None else v for v in values), dtype=dtype, count=n)
+        return pa.Array.from_buffers(kind, n, [bitmap, pa.py_buffer(data)], null_count=nulls)
+    if pa.types.is_string(kind):
+        encoded = [b"" if v is None else str(v).encode() for v in values]
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum([len(b) for b in encoded], out=offsets[1:])
+        return pa.Array.from_buffers(kind, n, [bitmap, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))],
+                                     null_count=nulls)
+    if pa.types.is_list(kind) and pa.types.is_float64(kind.value_type):
+        lists = [() if v is None else v for v in values]
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum([len(v) for v in lists], out=offsets[1:])
+        child = np.fromiter((x for v in lists for x in v), dtype=np.float64, count=int(offsets[-1]))
+        return pa.Array.from_buffers(kind, n, [bitmap, pa.py_buffer(offsets)], null_count=nulls,
+                                     children=[pa.Array.from_buffers(pa.float64(), len(child),
+                                                                     [None, pa.py_buffer(child)])])
+    raise TypeError(f"arrow_array: no buffers for type {kind}")
 
 
 def series_column(name: str) -> str:
