@@ -40,7 +40,8 @@ def main() -> None:
             wall = time.perf_counter() - t0
             r = json.loads(proc.stdout)
             rows.append(r)
-            print(f"{n:6d} cases: process {wall:6.2f} s, sweep {r['seconds']:6.2f} s, {r['runs_per_s']:7.1f} runs/s, "
+            print(f"{n:6d} cases: process {wall:6.2f} s, sweep {r['seconds']:6.2f} s, {r['runs_per_s']:7.1f} runs/s "
+                  f"({r['steady_runs_per_s']:.1f} once every worker is busy), "
                   f"CPU {r['cpu_s']:6.2f} s ({r['cpu_s'] / n * 1e3:.2f} ms/case), peak {r['peak_mb']:.0f} MB, "
                   f"{r['workers']} workers, {r['ok']} ok")
     print(json.dumps(rows))
