@@ -111,3 +111,32 @@ def test_an_entry_function_has_one_build_for_both_kinds_of_caller(probe):
     r = probe("both", "three")
     assert r["both"] == [2.0, 12.0]
     assert r["both_is_its_entry"] and r["both_wrapped"] == [True] and r["both_misses"] == 1
+
+
+def test_pamarm_loads_numba_without_scipy_linalg_and_numba_keeps_its_blas(tmp_path):
+    # numba's import-time check for a BLAS imports all of scipy.linalg; pamarm skips it and sets the
+    # flag as the check would: a run imports no scipy.linalg, and the user's own compiled np.dot and
+    # np.convolve still work (np.dot looks for the BLAS itself when it is compiled)
+    code = """
+import sys
+import numpy as np
+import pamarm
+r = pamarm.simulate(duration_s=0.2)
+print("scipy.linalg" in sys.modules, r.status)
+import numba
+import numba.np.arraymath as arraymath
+print(arraymath._HAVE_BLAS)
+@numba.njit
+def f(a, b):
+    return np.dot(a, b), np.convolve(a, b)
+a, b = np.arange(3.0), np.array([1.0, -2.0, 0.5])
+d, c = f(a, b)
+print(d == np.dot(a, b), np.allclose(c, np.convolve(a, b)))
+"""
+    env = dict(os.environ)
+    env.pop("PAMARM_NOJIT", None)
+    # the suite's numba cache (the run may still compile into it: the time a first run takes on a busy machine)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600,
+                          cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False", "ok", "True", "True", "True"], done.stdout

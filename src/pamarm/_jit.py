@@ -50,6 +50,41 @@ else:
     # some 8,000 times on a first run, each wrapping the standard streams anew. The messages it
     # shows are the same without colour.
     os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
+
+    def _import_numba():
+        """Import numba and its array functions without their import-time check for a BLAS.
+
+        ``numba.np.arraymath`` sets ``_HAVE_BLAS`` at import by importing
+        ``scipy.linalg.cython_blas``, which imports all of ``scipy.linalg`` (0.1-0.2 s, a tenth of
+        every process's start); the flag only picks how ``np.convolve`` and ``np.correlate`` take
+        their inner products, and ``np.dot`` checks for a BLAS itself when it is compiled. The
+        check is skipped, and the flag set to what it finds when SciPy is installed (a pamarm
+        dependency), so numba behaves as before. If numba was imported before pamarm, or its
+        internals differ, numba is imported as it is."""
+        import importlib.util
+        import sys
+
+        if "numba" in sys.modules or importlib.util.find_spec("scipy") is None:
+            importlib.import_module("numba")
+            return
+        blas = "scipy.linalg.cython_blas"
+        blocked = blas not in sys.modules
+        if blocked:
+            sys.modules[blas] = None  # an import of it raises ImportError: the check finds no BLAS
+        arraymath = None
+        try:
+            importlib.import_module("numba")
+            try:
+                arraymath = importlib.import_module("numba.np.arraymath")
+            except Exception:  # other internals: numba imports it itself later, with the check
+                arraymath = None
+        finally:
+            if blocked and sys.modules.get(blas, "") is None:
+                del sys.modules[blas]
+        if arraymath is not None and getattr(arraymath, "_HAVE_BLAS", None) is False:
+            arraymath._HAVE_BLAS = True
+
+    _import_numba()
     import numba
     from numba import literal_unroll  # noqa: F401 (re-exported)
     from numba.core.caching import FunctionCache
