@@ -30,6 +30,7 @@ def test_sweep_on_a_local_tcp_cluster_equals_the_local_run(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["executor"] == "dask" and report["computed_cases"] == 32
     assert report["workers"] >= 1  # the worker processes that ran chunks
+    assert report["steady_runs_per_s"] > 0.0  # 8 chunks on the cluster's 2 workers: 6 of them timed
     a, b = pq.read_table(local / "sweep.parquet"), pq.read_table(remote / "sweep.parquet")
     assert a.num_rows == 32 and set(a.column("status").to_pylist()) == {"ok"}
     assert same_table(a, b)

@@ -613,7 +613,7 @@ class SweepReport:
     cpu_s: float = 0.0  # CPU time of this process and its local workers (not of Dask workers)
     # the rate once every worker has returned its first chunk: the cases of the later chunks over the
     # time from then to the last one's result (no process start, pool or first imports in it); 0 for a
-    # sweep of fewer chunks than workers + 1
+    # sweep of fewer chunks than workers + 1 (on a Dask cluster: its workers when the sweep starts)
     steady_runs_per_s: float = 0.0
 
     def as_dict(self) -> dict:
@@ -840,6 +840,14 @@ def _dask_client(scheduler: str):
         raise SweepError(f"--scheduler {excerpt(scheduler)}: cannot connect ({printable(str(exc), 200)})") from None
 
 
+def _cluster_workers(client) -> int:
+    """The number of workers of a Dask cluster as its scheduler reports them (1 if it does not)."""
+    try:
+        return max(len(client.scheduler_info().get("workers", {})), 1)
+    except Exception:  # the report is for the steady rate only: never fail a sweep over it
+        return 1
+
+
 def _dask_results(client, tasks: list[dict], scheduler: str, fingerprint: str) -> Iterable[dict]:
     from dask.distributed import as_completed
 
@@ -978,12 +986,13 @@ def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progr
     kept_bytes = 0
     if progress:
         progress(finished, spec.n_cases, resumed)
+    first_chunks = _cluster_workers(client) if client else workers  # the chunks before every worker is busy
     arrived, steady_cases, steady_start, steady_end = 0, 0, 0.0, 0.0
     for res in results:
         arrived += 1
-        if arrived == workers:
+        if arrived == first_chunks:
             steady_start = time.perf_counter()
-        elif arrived > workers:
+        elif arrived > first_chunks:
             steady_end = time.perf_counter()
             steady_cases += len(res["case"])
         table = chunk_table(spec, res)
