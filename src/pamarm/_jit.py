@@ -33,6 +33,13 @@ import os
 
 NOJIT = os.environ.get("PAMARM_NOJIT", "") not in ("", "0")
 
+
+def python_function(fn):
+    """The plain-Python version of a compiled function (numba's ``py_func``; ``fn`` itself without
+    numba): what the reference solver and other Python callers run, without a compiled entry."""
+    return getattr(fn, "py_func", fn)
+
+
 if NOJIT:
 
     def jit(fn=None, **_kw):
@@ -77,7 +84,7 @@ else:
             try:
                 arraymath = importlib.import_module("numba.np.arraymath")
             except Exception:  # other internals: numba imports it itself later, with the check
-                arraymath = None
+                pass
         finally:
             if blocked and sys.modules.get(blas, "") is None:
                 del sys.modules[blas]

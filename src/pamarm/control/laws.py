@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from pamarm._jit import NOJIT, call, jit
+from pamarm._jit import NOJIT, call, jit, python_function
 from pamarm.control.registry import LAWS, LAWS_BY_ID, MAX_GAINS, BrakeLaw, FreeParameter, get_law, register_law
 from pamarm.models.arm import turned_to
 from pamarm.models.brake import voltage_for_yield_torque
@@ -403,7 +403,7 @@ def _compiled_law(law: BrakeLaw):
     signature = types.UniTuple(types.float64, 2)(numba.typeof(_ZERO_PARAMS), numba.typeof(INITIAL_STATE),
                                                  numba.typeof(Frame(*([0.0] * len(Frame._fields)))), types.float64,
                                                  types.float64)
-    return numba.cfunc(signature, cache=True)(getattr(law.step, "py_func", law.step))
+    return numba.cfunc(signature, cache=True)(python_function(law.step))
 
 
 def law_function(name: str):

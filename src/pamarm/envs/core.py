@@ -231,13 +231,13 @@ class ArmBatch:
     def reset_row(self, i: int, episode: Episode) -> None:
         """Put row ``i`` at rest at the initial angle with the episode's initial pressures (as the
         kernel starts a run); it is sensed, not stepped, by the next :meth:`step`."""
-        from pamarm.models.driver import DRIVER_AT_REST
+        from pamarm._jit import python_function
+        from pamarm.sim.model import initial_state
+        from pamarm.sim.stepping import store_state
 
-        patm = self.rig.pneumatics.atmospheric_pressure
-        p1, p2 = patm + episode.p_initial[0], patm + episode.p_initial[1]
-        theta0 = self.rig.task.initial_angle
-        self.state[i] = (theta0, 0.0, p1, p2, p1, p2, 0.0, DRIVER_AT_REST.current, DRIVER_AT_REST.integral,
-                         math.sin(theta0), math.cos(theta0))  # as pamarm.sim.model.plant_record starts them
+        # the kernel's own start and the stepping's own layout, in plain Python (no compiled entry)
+        start = python_function(initial_state)(self.setup.plant, *episode.p_initial)
+        python_function(store_state)(self.state, i, start)
         self.load[i] = (episode.inertia, episode.gravity_moment)
         self.target[i] = episode.scenario.target
         self.p_target[i] = episode.p_target

@@ -99,6 +99,7 @@ def operating_point(rig=None, *, angle_deg: float | None = None, load_n: float |
     rig's load), with the pressure controller's pressures for ``stiffness_nm_per_deg`` (default:
     the rig's) or the gauge ``pressures_kpa`` given (which must balance the load there).
     ``brake_damping``: the brake's viscous equivalent [N m s/rad] (0: the brake off)."""
+    from pamarm._jit import python_function as _py
     from pamarm.control.pressure import PressureController
     from pamarm.io.rigs import resolve_rig
     from pamarm.sim.model import muscle_sample, plant_record
@@ -136,12 +137,9 @@ def operating_point(rig=None, *, angle_deg: float | None = None, load_n: float |
     return OperatingPoint(rig, plant, packed, angle, p1, p2, _positive("brake_damping", brake_damping))
 
 
-def _py(fn):
-    return getattr(fn, "py_func", fn)
-
-
 def _functions():
     """The model functions as plain Python (numba's ``py_func``), as the reference solver calls them."""
+    from pamarm._jit import python_function as _py
     from pamarm.models.arm import contractions, gravity_torque_sin
     from pamarm.models.muscle import muscle_state
     from pamarm.sim.model import chamber_rate, muscle_sample, valve_flow

@@ -34,6 +34,7 @@ from scipy.integrate import solve_ivp
 from scipy.sparse import csc_matrix
 
 from pamarm import metrics as M
+from pamarm._jit import python_function as _py
 from pamarm.control.laws import INITIAL_STATE
 from pamarm.control.registry import get_law
 from pamarm.control.laws import brake_law_command as _brake_law_command
@@ -57,11 +58,6 @@ from pamarm.sim.setup import Setup
 from pamarm.sim.status import STATUS_NONFINITE, STATUS_OK
 
 METHODS = ("Radau", "LSODA", "BDF")
-
-
-def _py(fn):
-    """The plain-Python version of a model function (numba's ``py_func``; itself without numba)."""
-    return getattr(fn, "py_func", fn)
 
 
 potential_energy = _py(_potential_energy)
