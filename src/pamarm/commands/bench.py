@@ -256,7 +256,7 @@ def report_lines(fig: dict, args) -> list[str]:
             return "targets are for the 6 s paper case"
         target = TARGETS[key]
         good = value >= target if key in AT_LEAST else value <= target
-        return f"{'meets' if good else 'misses'} the target, {'>=' if key.startswith(('speed', 'sweep')) else '<='} {target:g}"
+        return f"{'meets' if good else 'misses'} the target, {'>=' if key in AT_LEAST else '<='} {target:g}"
 
     lines = [
         f"pamarm bench: {fig['cores']} usable cores, {fig['duration_s']:g} s simulated, scheme {fig['scheme']} at dt "

@@ -559,19 +559,24 @@ def arrow_array(values: list, kind):
         return pa.Array.from_buffers(kind, n, [bitmap, pa.py_buffer(data)], null_count=nulls)
     if pa.types.is_string(kind):
         encoded = [b"" if v is None else str(v).encode() for v in values]
-        offsets = np.zeros(n + 1, dtype=np.int32)
-        np.cumsum([len(b) for b in encoded], out=offsets[1:])
+        offsets = _offsets(encoded)
         return pa.Array.from_buffers(kind, n, [bitmap, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))],
                                      null_count=nulls)
     if pa.types.is_list(kind) and pa.types.is_float64(kind.value_type):
         lists = [() if v is None else v for v in values]
-        offsets = np.zeros(n + 1, dtype=np.int32)
-        np.cumsum([len(v) for v in lists], out=offsets[1:])
+        offsets = _offsets(lists)
         child = np.fromiter((x for v in lists for x in v), dtype=np.float64, count=int(offsets[-1]))
         return pa.Array.from_buffers(kind, n, [bitmap, pa.py_buffer(offsets)], null_count=nulls,
                                      children=[pa.Array.from_buffers(pa.float64(), len(child),
                                                                      [None, pa.py_buffer(child)])])
     raise TypeError(f"arrow_array: no buffers for type {kind}")
+
+
+def _offsets(items: list):
+    """Arrow's int32 offsets of variable-length ``items``: 0, then the running sum of their lengths."""
+    offsets = np.zeros(len(items) + 1, dtype=np.int32)
+    np.cumsum([len(v) for v in items], out=offsets[1:])
+    return offsets
 
 
 def series_column(name: str) -> str:
