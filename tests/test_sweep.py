@@ -165,6 +165,51 @@ def test_the_report_has_the_rate_once_every_worker_is_busy(tmp_path, capsys):
     assert 0.0 < rates[2] < 1e6 and rates[6] == 0.0
 
 
+def test_the_report_says_how_busy_the_workers_were(tmp_path, capsys, monkeypatch):
+    # one worker (the sweep process itself) whose every chunk takes at least 50 ms more: the busy
+    # time counts each chunk's, and the share of the sweep's time is at most 1
+    slow = W.run_cases
+
+    def run_cases(*args, **kwargs):
+        time.sleep(0.05)
+        return slow(*args, **kwargs)
+
+    monkeypatch.setattr(W, "run_cases", run_cases)
+    base = ["sweep", *SHORT, "--sample", "task.load=4:12", "--n", "8", "--chunk-size", "2", "--workers", "1",
+            "--quiet", "--json", "--out", str(tmp_path / "s")]
+    assert main(base) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["chunks"] == 4 and report["busy_s"] >= 4 * 0.05
+    assert report["busy_s"] <= report["seconds"] and 0.0 < report["utilization"] <= 1.0
+    assert report["utilization"] == pytest.approx(report["busy_s"] / report["seconds"], rel=1e-9)
+    assert main(base) == 0  # finished before: nothing ran
+    again = json.loads(capsys.readouterr().out)
+    assert again["busy_s"] == 0.0 and again["utilization"] == 0.0
+    assert main([a for a in base if a != "--json"] + ["--overwrite"]) == 0
+    assert "busy " in capsys.readouterr().out  # the human report says it too
+
+
+def test_default_chunks_are_long_enough_to_pay_for_their_part_file(rig):
+    # a chunk's fixed cost (its call, its part file) is a few ms: the default chunk holds at least
+    # MIN_CHUNK_STEPS steps of the design (the paper case: 6,000 steps a case) unless that is more
+    # than 100 cases or than the whole design; about 100 chunks for a large design
+    steps = round(rig.sim.duration / rig.controller.sample_period) * round(rig.controller.sample_period / rig.sim.dt)
+    least = -(-W.MIN_CHUNK_STEPS // steps)
+    assert 1 < least < 100
+    load = [W.parse_sample("task.load=4:12")]
+    for n, expected in ((1000, least), (10_000, 100), (least - 1, least - 1), (3, 3)):
+        spec = W.build_spec(rig, samples=load, n=n)
+        assert spec.chunk_size == expected, n
+        assert spec.chunk_size * steps >= W.MIN_CHUNK_STEPS or spec.chunk_size == n
+    # the mean steps of the design: half its cases run ten times longer
+    longer = W.build_spec(rig, [W.parse_param("sim.duration=6,60")], load, n=200)
+    assert longer.n_cases == 400 and longer.chunk_size == -(-W.MIN_CHUNK_STEPS // (5.5 * steps)) > 4
+    # cases of the reference integrator are costly: 1 % of the design a chunk
+    reference = W.build_spec(rig.replace(sim={"integrator": "reference"}), samples=load, n=1000)
+    assert reference.chunk_size == 10
+    assert W.build_spec(rig, samples=load, n=1000, chunk_size=7).chunk_size == 7  # as asked
+
+
 def test_progress_with_rate_and_eta_on_stderr(tmp_path, capsys):
     assert main(["sweep", *SHORT, "--param", "task.load=5:8:1", "--out", str(tmp_path / "p"),
                  "--workers", "1", "--chunk-size", "1"]) == 0

@@ -127,7 +127,9 @@ def _write_report(args, report) -> None:
             f"sweep: {report.cases} cases, {report.ok} ok" + (f", failed: {failed}" if failed else "")
             + (f" ({report.resumed_cases} done before)" if report.resumed_cases else "")
             + f"; {report.computed_cases} computed in {report.seconds:.2f} s ({report.runs_per_s:.1f} runs/s, "
-            f"{report.workers} {report.executor} workers); wrote {report.out}\n")
+            f"{report.workers} {report.executor} workers"
+            + (f", busy {100 * report.utilization:.0f} % of the time" if report.utilization else "")
+            + f"); wrote {report.out}\n")
 
 
 def _status(report, out: Path) -> int:

@@ -216,12 +216,6 @@ def muscle_sample_trig(plant, table, theta, p_flexor, p_extensor, sin_theta, cos
 
 
 @jit
-def muscle_torque(plant, sample):
-    """τ_m = r (F1 − F2)."""
-    return plant.pulley_radius * (sample.force_flexor - sample.force_extensor)
-
-
-@jit
 def valve_flow(plant, p_source, p_chamber):
     """ISO 6358 mass flow from a valve outlet into its chamber [kg/s] (model_spec §5)."""
     return iso6358_mass_flow_fast(p_source, p_chamber, plant.flow_coefficient, plant.critical_ratio,

@@ -269,7 +269,6 @@ class Problem:
                  channels: Sequence[str], fixed: dict) -> np.ndarray:
         """Forward-difference Jacobian of the residuals in z (the other keys at ``fixed``): every
         (column, log) pair is one replay, and they run in parallel threads."""
-        lo = np.array([k.z_bounds[0] for k in keys])
         hi = np.array([k.z_bounds[1] for k in keys])
         steps = JACOBIAN_STEP * np.maximum(np.abs(z), 1.0)
         steps = np.where(z + steps > hi, -steps, steps)  # step inwards at an upper bound

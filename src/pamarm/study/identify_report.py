@@ -205,8 +205,8 @@ def report_document(ident: Identification | None, *, command: list[str] | None, 
                      "several steps of different size for the valve's lag against its dead time, pressure "
                      "channels for the valve.")
         else:
-            doc.para(f"Every fitted parameter is identifiable: its 95 % interval is within ±25 % of its value and "
-                     f"no two are more than 0.95 correlated.")
+            doc.para("Every fitted parameter is identifiable: its 95 % interval is within ±25 % of its value and "
+                     "no two are more than 0.95 correlated.")
         doc.heading("Correlation")
         keys = ident.keys
         doc.table(["", *[f"`{k.split('.', 1)[1]}`" for k in keys]],

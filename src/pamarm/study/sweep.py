@@ -293,10 +293,21 @@ class SweepSpec:
         return hashlib.sha256(json.dumps(self.describe(), sort_keys=True).encode()).hexdigest()
 
 
-def default_chunk_size(n_cases: int) -> int:
-    """About 100 chunks (at least a few cases each, at most 100): small scheduling overhead, fine
-    progress and little lost on a kill. Depends only on the case count."""
-    return max(1, min(100, math.ceil(n_cases / 100)))
+#: A chunk's cases take at least this many integration steps (where the design has that many):
+#: about 30 ms of the kernel on the 2-core development machine, against a chunk's fixed cost of
+#: about 4 ms (its call, its part file written and synced, its table), which with chunks of 1 % of
+#: a 1,000-case study was a third of the sweep (docs/performance.md).
+MIN_CHUNK_STEPS = 250_000
+
+
+def default_chunk_size(n_cases: int, steps_per_case: float | None = None) -> int:
+    """About 100 chunks, of at most 100 cases, and of at least :data:`MIN_CHUNK_STEPS` steps when
+    ``steps_per_case`` (the design's mean) is given: small fixed costs, fine progress and little
+    lost on a kill. Depends only on the design, never on the workers (a sweep resumes on any)."""
+    size = math.ceil(n_cases / 100)
+    if steps_per_case:
+        size = max(size, math.ceil(MIN_CHUNK_STEPS / steps_per_case))
+    return max(1, min(100, size, n_cases))
 
 
 def build_spec(rig: Rig, grid: Sequence[GridAxis] = (), samples: Sequence[SampleRange] = (), *, n: int | None = None,
@@ -338,7 +349,10 @@ def build_spec(rig: Rig, grid: Sequence[GridAxis] = (), samples: Sequence[Sample
     clash = {c for c in names if names.count(c) > 1}
     if clash:
         raise ParameterError(f"{', '.join(sorted(clash))}: varied more than once")
-    return SweepSpec(rig=rig, keys=tuple(keys), cases=cases, chunk_size=chunk_size or default_chunk_size(len(cases)),
+    if chunk_size is None:
+        steps, ok = _case_steps(rig, keys, cases)[-2:]
+        chunk_size = default_chunk_size(len(cases), float(steps[ok].mean()) if ok.any() else None)
+    return SweepSpec(rig=rig, keys=tuple(keys), cases=cases, chunk_size=chunk_size,
                      series=tuple(series), series_every=series_every, design=info, columns=columns)
 
 
@@ -485,10 +499,12 @@ def _chunk_rig(task: dict) -> Rig:
 
 def run_chunk(task: dict) -> dict:
     """Run the cases of one chunk; returns the rows as columns plus the worker's identity and peak
-    memory. ``task``: rig (as a dict), keys, cases [(index, values)], series, series_every, and
+    memory and the time it took to run them (``busy_s``). ``task``: rig (as a dict), keys, cases [(index, values)], series, series_every, and
     the sweep's fingerprint (optional: the rig is then read once per worker)."""
     rig = _chunk_rig(task)
+    start = time.perf_counter()
     rows = run_cases(rig, task["keys"], [values for _, values in task["cases"]], task["series"], task["series_every"])
+    busy = time.perf_counter() - start
     return {
         "chunk": task["chunk"],
         "case": [i for i, _ in task["cases"]],
@@ -496,6 +512,7 @@ def run_chunk(task: dict) -> dict:
         "rows": rows,
         "worker": f"{os.uname().nodename}:{os.getpid()}",
         "peak_rss": _peak_rss_bytes(),
+        "busy_s": busy,
     }
 
 
@@ -620,6 +637,11 @@ class SweepReport:
     # time from then to the last one's result (no process start, pool or first imports in it); 0 for a
     # sweep of fewer chunks than workers + 1 (on a Dask cluster: its workers when the sweep starts)
     steady_runs_per_s: float = 0.0
+    # the workers' time running cases (each chunk's, as its worker timed it) and its share of the
+    # workers' time over the sweep, busy_s / (workers x seconds): well below 1, the workers waited (for
+    # their start, for the last chunks, for a busy sweep process or a slow network to a cluster)
+    busy_s: float = 0.0
+    utilization: float = 0.0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -871,6 +893,28 @@ def _dask_results(client, tasks: list[dict], scheduler: str, fingerprint: str) -
         client.close()
 
 
+def _case_steps(rig: Rig, keys: Sequence[str], cases: Sequence[Sequence]):
+    """What each case of a design costs, by the keys that set it (:data:`COST_KEYS`): (the index of
+    each such key among ``keys``, the values of every cost key a case (one entry for all cases when
+    no key varies them), control samples, integration steps (the reference integrator's in the
+    fixed-step units of :mod:`pamarm.cost`), and whether the case's step is valid at all)."""
+    from pamarm import cost as C
+
+    base = {"sim.dt": rig.sim.dt, "sim.duration": rig.sim.duration,
+            "controller.sample_period": rig.controller.sample_period, "sim.integrator": rig.sim.integrator}
+    idx = {k: list(keys).index(k) for k in COST_KEYS if k in keys}
+    n = len(cases) if idx else 1
+    col = {k: (np.array([c[idx[k]] for c in cases]) if k in idx else np.full(n, base[k])) for k in COST_KEYS}
+    dt, period, duration = (col[k].astype(float) for k in ("sim.dt", "controller.sample_period", "sim.duration"))
+    with np.errstate(all="ignore"):
+        per_sample = np.round(period / dt)
+        ok = np.isfinite(per_sample) & (dt > 0) & (period > 0) & (per_sample <= MAX_STEPS_PER_SAMPLE)
+        samples = np.round(duration / period)
+        reference = col["sim.integrator"] == "reference"
+        steps = np.where(reference, C.REFERENCE_STEPS_PER_SAMPLE, per_sample) * samples
+    return idx, col, samples, steps, ok
+
+
 def check_sweep_cost(spec: SweepSpec, at_once: int = 1, *, allow_large: bool = False):
     """Refuse (:class:`pamarm.cost.CostError`) a sweep whose costliest case needs more steps or,
     with ``at_once`` cases in memory together, more memory than the limits of
@@ -879,18 +923,8 @@ def check_sweep_cost(spec: SweepSpec, at_once: int = 1, *, allow_large: bool = F
     from pamarm import cost as C
 
     rig = spec.rig
-    base = {"sim.dt": rig.sim.dt, "sim.duration": rig.sim.duration,
-            "controller.sample_period": rig.controller.sample_period, "sim.integrator": rig.sim.integrator}
-    idx = {k: spec.keys.index(k) for k in COST_KEYS if k in spec.keys}
-    n = spec.n_cases if idx else 1
-    col = {k: (np.array([c[idx[k]] for c in spec.cases]) if k in idx else np.full(n, base[k])) for k in COST_KEYS}
+    idx, col, samples, steps, ok = _case_steps(rig, spec.keys, spec.cases)
     dt, period, duration = (col[k].astype(float) for k in ("sim.dt", "controller.sample_period", "sim.duration"))
-    with np.errstate(all="ignore"):
-        per_sample = np.round(period / dt)
-        ok = np.isfinite(per_sample) & (dt > 0) & (period > 0) & (per_sample <= MAX_STEPS_PER_SAMPLE)
-        samples = np.round(duration / period)
-        reference = col["sim.integrator"] == "reference"
-        steps = np.where(reference, C.REFERENCE_STEPS_PER_SAMPLE, per_sample) * samples
     if not ok.any():
         return None
     noisy = bool(rig.sensors.angle_noise or rig.sensors.force_noise or rig.sensors.pressure_noise)
@@ -993,8 +1027,12 @@ def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progr
         progress(finished, spec.n_cases, resumed)
     first_chunks = _cluster_workers(client) if client else workers  # the chunks before every worker is busy
     arrived, steady_cases, steady_start, steady_end = 0, 0, 0.0, 0.0
+    busy = 0.0
+    seen: set[str] = set()  # the workers that returned chunks
     for res in results:
         arrived += 1
+        busy += res.get("busy_s", 0.0)  # a result of an older worker (a Dask cluster's) may lack it
+        seen.add(res["worker"])
         if arrived == first_chunks:
             steady_start = time.perf_counter()
         elif arrived > first_chunks:
@@ -1014,11 +1052,13 @@ def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progr
     seconds = time.perf_counter() - start
     computed = spec.n_cases - resumed
     peak = _peak_rss_bytes() + sum(worker_peaks.values())
+    n_workers = len(seen) if scheduler else workers
     return SweepReport(
         out=str(out), cases=spec.n_cases, ok=counts.get("ok", 0), failed=spec.n_cases - counts.get("ok", 0),
         resumed_cases=resumed, computed_cases=computed, seconds=seconds,
         runs_per_s=computed / seconds if seconds > 0 else 0.0, peak_mb=peak / 2**20,
-        workers=len(worker_peaks) if scheduler else workers, executor="dask" if scheduler else executor,
+        workers=n_workers, executor="dask" if scheduler else executor,
         chunks=spec.n_chunks, status_counts=counts, cpu_s=_cpu_seconds() - cpu0,
         steady_runs_per_s=steady_cases / (steady_end - steady_start) if steady_cases and steady_end > steady_start else 0.0,
+        busy_s=busy, utilization=min(busy / (n_workers * seconds), 1.0) if busy and seconds > 0 else 0.0,
     )
