@@ -36,6 +36,39 @@ def short(rig):
     return rig.replace(sim={"duration": 0.5})
 
 
+def _gc_state(_):
+    import gc
+
+    return gc.get_freeze_count(), gc.get_stats()[2]["collections"]
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the freeze is for forked workers")
+def test_forked_workers_inherit_a_frozen_heap_and_the_freeze_ends_with_the_pool():
+    # a forked worker's first full collection would walk (and so copy) every object it inherited:
+    # the objects are frozen for the pool's life, and only then, unless the caller froze them already
+    import gc
+
+    from pamarm.study.sweep import executor_pool
+
+    gc.collect()
+    assert gc.get_freeze_count() == 0
+    junk = [[i] for i in range(50_000)]  # objects a worker inherits
+    with executor_pool(2) as pool:
+        assert gc.get_freeze_count() >= len(junk)
+        frozen, full = zip(*pool.map(_gc_state, range(8)))
+    assert min(frozen) >= len(junk)  # in the workers too
+    assert gc.get_freeze_count() == 0  # and no longer here
+    gc.freeze()  # the caller's own freeze is left alone
+    try:
+        before = gc.get_freeze_count()
+        with executor_pool(2) as pool:
+            list(pool.map(_gc_state, range(2)))
+        assert gc.get_freeze_count() > before // 2  # still frozen (freed objects leave the count)
+    finally:
+        gc.unfreeze()
+    del junk
+
+
 def test_compare_is_the_same_on_one_core_or_two(short):
     scenarios = C.default_scenarios(short)[:3]
     a = C.compare(short, scenarios, ["skyhook", "bangbang"], workers=1)

@@ -51,25 +51,23 @@ def map_runs(fn: Callable[[T], R], items: Iterable[T], *, workers: int | None = 
             if progress is not None:
                 progress(done, total)
         return results
-    import concurrent.futures as cf
-    from concurrent.futures.process import BrokenProcessPool
-
     from pamarm.study.sweep import SweepError
 
     size = max(1, math.ceil((total - 1) / (workers * TASKS_PER_WORKER)))
     starts = range(1, total, size)
-    pool = executor_pool(workers, executor)
-    try:
-        futures = {pool.submit(_run_chunk, fn, items[s:s + size]): s for s in starts}
-        for f in cf.as_completed(futures):
-            s = futures[f]
-            chunk = f.result()
-            results[s:s + len(chunk)] = chunk
-            done += len(chunk)
-            if progress is not None:
-                progress(done, total)
-    except BrokenProcessPool:
-        raise SweepError("a worker process died (out of memory or killed?)") from None
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    with executor_pool(workers, executor) as pool:
+        import concurrent.futures as cf
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            futures = {pool.submit(_run_chunk, fn, items[s:s + size]): s for s in starts}
+            for f in cf.as_completed(futures):
+                s = futures[f]
+                chunk = f.result()
+                results[s:s + len(chunk)] = chunk
+                done += len(chunk)
+                if progress is not None:
+                    progress(done, total)
+        except BrokenProcessPool:
+            raise SweepError("a worker process died (out of memory or killed?)") from None
     return results

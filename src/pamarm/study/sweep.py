@@ -17,6 +17,7 @@ the worker count, the executor or on interruptions.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import functools
@@ -806,21 +807,47 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="pamarm-parent-watch", daemon=True).start()
 
 
+@contextlib.contextmanager
 def executor_pool(workers: int, executor: str = "processes"):
-    """The local executor of sweeps (and of compare and tune, :mod:`pamarm.study.parallel`):
-    ``workers`` forked processes that exit with this one and leave Ctrl-C to it, or threads
-    around the GIL-free kernel."""
-    import concurrent.futures as cf
+    """The local executor of sweeps (and of compare and tune, :mod:`pamarm.study.parallel`), shut
+    down when the block ends: ``workers`` forked processes that exit with this one and leave Ctrl-C
+    to it, or threads around the GIL-free kernel.
 
+    Before the processes fork, the garbage collector's objects are frozen (:func:`gc.freeze`, until
+    the pool is shut down): a forked worker's first full collection otherwise walks every object it
+    inherited, writing to each and so copying the whole heap page by page (70-120 ms before a
+    worker's first chunk, and memory that forked workers no longer share)."""
     if executor not in EXECUTORS:
         raise ParameterError(f"--executor {excerpt(executor)} is not one of {', '.join(EXECUTORS)}")
     if executor == "threads":
-        return cf.ThreadPoolExecutor(max_workers=workers)
-    import multiprocessing as mp
+        from concurrent.futures import ThreadPoolExecutor
 
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                  initargs=(os.getpid(),))
+        threads = ThreadPoolExecutor(max_workers=workers)
+        try:
+            yield threads
+        finally:
+            threads.shutdown(wait=True, cancel_futures=True)
+        return
+    import gc
+
+    # frozen before the pool's imports too, whose allocations would start a full collection here
+    frozen = hasattr(os, "fork") and gc.get_freeze_count() == 0  # not ours to undo otherwise
+    if frozen:
+        gc.freeze()
+    try:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                   initargs=(os.getpid(),))
+        try:
+            yield pool
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+    finally:
+        if frozen:
+            gc.unfreeze()
 
 
 def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[dict]:
@@ -828,20 +855,17 @@ def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[d
         for t in tasks:
             yield run_chunk(t)
         return
-    import concurrent.futures as cf
+    with executor_pool(workers, executor) as pool:
+        import concurrent.futures as cf
+        from concurrent.futures.process import BrokenProcessPool
 
-    pool = executor_pool(workers, executor)
-    from concurrent.futures.process import BrokenProcessPool
-
-    try:
-        futures = [pool.submit(run_chunk, t) for t in tasks]
-        for f in cf.as_completed(futures):
-            yield f.result()
-    except BrokenProcessPool:
-        raise SweepError("a worker process died (out of memory or killed?); the finished chunks are kept: "
-                         "run the same command again to resume") from None
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        try:
+            futures = [pool.submit(run_chunk, t) for t in tasks]
+            for f in cf.as_completed(futures):
+                yield f.result()
+        except BrokenProcessPool:
+            raise SweepError("a worker process died (out of memory or killed?); the finished chunks are kept: "
+                             "run the same command again to resume") from None
 
 
 _SCHEDULER = re.compile(r"(?:(tcp|tls|inproc|ucx|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)(?::([0-9]{1,5}))?")
