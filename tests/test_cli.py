@@ -24,6 +24,33 @@ def test_simulate_json_contract():
     assert d["provenance"]["version"]
 
 
+_FROZEN_AT_EXIT = ("import atexit, gc, sys; import pamarm.cli as c; "
+                   "atexit.register(lambda: sys.stderr.write(f'frozen {gc.get_freeze_count()}\\n')); "
+                   "sys.argv = ['pamarm', 'simulate', '--duration', '0.05', '--json']; raise SystemExit(c.ENTRY())")
+
+
+@pytest.mark.parametrize("entry, freezes", [("entry", True), ("main", False)])
+def test_the_command_exits_without_collecting_its_heap_and_main_freezes_nothing(entry, freezes):
+    # the command's exit collected every object (numba's compiled code torn down one by one, 0.3 s
+    # after the output was written): it freezes them once its work is done; main(), which programs
+    # and tests call, leaves the collector alone
+    p = subprocess.run([sys.executable, "-c", _FROZEN_AT_EXIT.replace("ENTRY", entry)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["status"] == "ok"  # the whole output, before the exit
+    frozen = int(p.stderr.rsplit("frozen ", 1)[1])
+    assert (frozen > 10_000) if freezes else frozen == 0
+    assert p.stderr.count("frozen") == 1  # the exit handlers ran
+
+
+def test_python_m_pamarm_and_the_console_script_are_the_entry():
+    from importlib.metadata import entry_points
+
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "pamarm"]
+    assert script.value == "pamarm.cli:entry"
+    source = (__import__("pathlib").Path(__import__("pamarm").__file__).parent / "__main__.py").read_text()
+    assert "entry()" in source
+
+
 def test_simulate_out_writes_loadable_files(tmp_path):
     out = tmp_path / "run"
     p = run("simulate", "--controller", "none", "--duration", "1", "--out", str(out))

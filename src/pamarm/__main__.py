@@ -1,5 +1,5 @@
 """``python -m pamarm``: the command line."""
 
-from pamarm.cli import main
+from pamarm.cli import entry
 
-raise SystemExit(main())
+raise SystemExit(entry())

@@ -140,5 +140,19 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout = stream
 
 
+def entry() -> int:
+    """The ``pamarm`` command (console script, ``python -m pamarm``): :func:`main`, then the
+    garbage collector's objects frozen (:func:`gc.freeze`) for the interpreter's exit, which then
+    collects none of them. Its collection used to tear down numba's compiled code object by object:
+    0.3 s of every command that ran a kernel, after its output was written (docs/performance.md).
+    The output is complete by then; exit handlers still run. :func:`main` itself freezes nothing:
+    a program (or a test) that calls it goes on with its garbage collected as usual."""
+    import gc
+
+    code = main()
+    gc.freeze()
+    return code
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(entry())
