@@ -24,22 +24,28 @@ def test_simulate_json_contract():
     assert d["provenance"]["version"]
 
 
-_FROZEN_AT_EXIT = ("import atexit, gc, sys; import pamarm.cli as c; "
-                   "atexit.register(lambda: sys.stderr.write(f'frozen {gc.get_freeze_count()}\\n')); "
-                   "sys.argv = ['pamarm', 'simulate', '--duration', '0.05', '--json']; raise SystemExit(c.ENTRY())")
+_FROZEN = ("import atexit, gc, sys; import pamarm.cli as c; run = c._main; "
+           "c._main = lambda argv, parser: (sys.stderr.write(f'before {gc.get_freeze_count()}\\n'), run(argv, parser))[1]; "
+           "atexit.register(lambda: sys.stderr.write(f'at exit {gc.get_freeze_count()}\\n')); "
+           "sys.argv = ['pamarm', 'simulate', '--duration', '0.05', '--json']; raise SystemExit(c.ENTRY())")
 
 
 @pytest.mark.parametrize("entry, freezes", [("entry", True), ("main", False)])
-def test_the_command_exits_without_collecting_its_heap_and_main_freezes_nothing(entry, freezes):
-    # the command's exit collected every object (numba's compiled code torn down one by one, 0.3 s
-    # after the output was written): it freezes them once its work is done; main(), which programs
-    # and tests call, leaves the collector alone
-    p = subprocess.run([sys.executable, "-c", _FROZEN_AT_EXIT.replace("ENTRY", entry)], capture_output=True, text=True)
+def test_the_command_freezes_what_its_imports_made_and_exits_without_collecting(entry, freezes):
+    # the command freezes the collector's objects once its parser (numba, most of pamarm) is built,
+    # so that no full collection walks them again, and once its work is done, for an exit that
+    # collects nothing (it took numba's compiled code apart, 0.3 s after the output); main(), which
+    # programs and tests call, leaves the collector alone
+    p = subprocess.run([sys.executable, "-c", _FROZEN.replace("ENTRY", entry)], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["status"] == "ok"  # the whole output, before the exit
-    frozen = int(p.stderr.rsplit("frozen ", 1)[1])
-    assert (frozen > 10_000) if freezes else frozen == 0
-    assert p.stderr.count("frozen") == 1  # the exit handlers ran
+    before = int(p.stderr.rsplit("before ", 1)[1].split()[0])
+    at_exit = int(p.stderr.rsplit("at exit ", 1)[1].split()[0])
+    if freezes:
+        assert 10_000 < before < at_exit  # the command's own objects are frozen at its end only
+    else:
+        assert before == at_exit == 0
+    assert p.stderr.count("at exit") == 1  # the exit handlers ran
 
 
 def test_python_m_pamarm_and_the_console_script_are_the_entry():

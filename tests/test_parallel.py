@@ -44,8 +44,9 @@ def _gc_state(_):
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="the freeze is for forked workers")
 def test_forked_workers_inherit_a_frozen_heap_and_the_freeze_ends_with_the_pool():
-    # a forked worker's first full collection would walk (and so copy) every object it inherited:
-    # the objects are frozen for the pool's life, and only then, unless the caller froze them already
+    # the pool's imports started a full collection of the whole process just before the fork, and a
+    # forked worker's full collections would walk (and so copy) every object it inherited: the
+    # objects are frozen for the pool's life, and only then, unless the caller froze them already
     import gc
 
     from pamarm.study.sweep import executor_pool

@@ -113,9 +113,13 @@ def _stdout_failed(exc: OSError, stream) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
+    return _main(argv, build_parser())
+
+
+def _main(argv: list[str] | None, parser) -> int:
     argv = sys.argv[1:] if argv is None else argv
     _guard_standard_streams()
-    parser = build_parser()
     stream = sys.stdout
     sys.stdout = _Stdout(stream)
     try:
@@ -141,15 +145,22 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> int:
-    """The ``pamarm`` command (console script, ``python -m pamarm``): :func:`main`, then the
-    garbage collector's objects frozen (:func:`gc.freeze`) for the interpreter's exit, which then
-    collects none of them. Its collection used to tear down numba's compiled code object by object:
-    0.3 s of every command that ran a kernel, after its output was written (docs/performance.md).
-    The output is complete by then; exit handlers still run. :func:`main` itself freezes nothing:
-    a program (or a test) that calls it goes on with its garbage collected as usual."""
+    """The ``pamarm`` command (console script, ``python -m pamarm``): :func:`main`, with the
+    garbage collector's objects frozen (:func:`gc.freeze`) twice (docs/performance.md):
+
+    * once the parser is built, which imports numba and most of pamarm: what the imports made lives
+      to the exit, and no full collection walks it again (one took 50-60 ms, at a sweep's pool
+      start and again at its end);
+    * once the command is done, for the interpreter's exit, which then collects none of them: its
+      collection took numba's compiled code apart object by object, 0.3 s of every command that ran
+      a kernel, after its output was written. Exit handlers still run.
+
+    :func:`main` freezes nothing: a program (or a test) that calls it keeps its usual collection."""
     import gc
 
-    code = main()
+    parser = build_parser()
+    gc.freeze()
+    code = _main(None, parser)
     gc.freeze()
     return code
 

@@ -813,10 +813,12 @@ def executor_pool(workers: int, executor: str = "processes"):
     down when the block ends: ``workers`` forked processes that exit with this one and leave Ctrl-C
     to it, or threads around the GIL-free kernel.
 
-    Before the processes fork, the garbage collector's objects are frozen (:func:`gc.freeze`, until
-    the pool is shut down): a forked worker's first full collection otherwise walks every object it
-    inherited, writing to each and so copying the whole heap page by page (70-120 ms before a
-    worker's first chunk, and memory that forked workers no longer share)."""
+    Before the pool's imports and its fork, the garbage collector's objects are frozen
+    (:func:`gc.freeze`) until the pool is shut down, unless they are frozen already (the ``pamarm``
+    command freezes them once its parser is built): the pool's imports allocated enough to start a
+    full collection of every object in the process just before the fork (50 ms before a sweep's
+    first chunk), and a forked worker's own full collections would walk, and so copy page by page,
+    every object it inherited."""
     if executor not in EXECUTORS:
         raise ParameterError(f"--executor {excerpt(executor)} is not one of {', '.join(EXECUTORS)}")
     if executor == "threads":
@@ -830,7 +832,7 @@ def executor_pool(workers: int, executor: str = "processes"):
         return
     import gc
 
-    # frozen before the pool's imports too, whose allocations would start a full collection here
+    # frozen before the pool's imports, whose allocations would start a full collection here
     frozen = hasattr(os, "fork") and gc.get_freeze_count() == 0  # not ours to undo otherwise
     if frozen:
         gc.freeze()
