@@ -39,6 +39,7 @@ def test_bench_json_has_every_figure_and_they_agree(figures):
     assert fig["sweep_runs_per_s"] == pytest.approx(6 / fig["sweep_seconds"], rel=1e-6)
     assert fig["sweep_runs_per_s_per_core"] == pytest.approx(fig["sweep_runs_per_s"] / 2, rel=1e-12)
     assert fig["sweep_steady_runs_per_s_per_core"] >= 0.0  # 0 when the cases fill no more chunks than workers + 1
+    assert 0.0 < fig["sweep_utilization"] <= 1.0
     for stage in ("warm kernel", "solve_ivp", "cold", "process start", "sweep"):  # progress on stderr
         assert stage in err
 

@@ -25,7 +25,8 @@ def test_simulate_json_contract():
 
 
 _FROZEN = ("import atexit, gc, sys; import pamarm.cli as c; run = c._main; "
-           "c._main = lambda argv, parser: (sys.stderr.write(f'before {gc.get_freeze_count()}\\n'), run(argv, parser))[1]; "
+           "c._main = lambda argv, parser: "
+           "(sys.stderr.write(f'before {gc.get_freeze_count()}\\n'), run(argv, parser))[1]; "
            "atexit.register(lambda: sys.stderr.write(f'at exit {gc.get_freeze_count()}\\n')); "
            "sys.argv = ['pamarm', 'simulate', '--duration', '0.05', '--json']; raise SystemExit(c.ENTRY())")
 

@@ -192,6 +192,7 @@ def measure_sweep(rig_args: list[str], cases: int, workers: int | None, workdir:
     report = json.loads(proc.stdout)
     return {"sweep_runs_per_s": report["runs_per_s"], "sweep_runs_per_s_per_core": report["runs_per_s"] / report["workers"],
             "sweep_steady_runs_per_s_per_core": report["steady_runs_per_s"] / report["workers"],
+            "sweep_utilization": report["utilization"],
             "sweep_peak_mb": report["peak_mb"],
             "sweep_cases": report["cases"], "sweep_ok": report["ok"], "sweep_workers": report["workers"],
             "sweep_seconds": report["seconds"], "sweep_process_s": wall}
@@ -285,4 +286,6 @@ def report_lines(fig: dict, args) -> list[str]:
     lines.append(f"    once every worker is busy   {fig['sweep_steady_runs_per_s_per_core']:9.1f} runs/s a core (after each "
                  f"worker's first chunk: no process start, pool or first imports; "
                  f"{verdict('sweep_steady_runs_per_s_per_core', fig['sweep_steady_runs_per_s_per_core'])})")
+    lines.append(f"    workers running cases       {100 * fig['sweep_utilization']:9.0f} % of the sweep's time (the rest: "
+                 f"their start, the last chunks, the final table)")
     return lines

@@ -499,9 +499,10 @@ def _chunk_rig(task: dict) -> Rig:
 
 
 def run_chunk(task: dict) -> dict:
-    """Run the cases of one chunk; returns the rows as columns plus the worker's identity and peak
-    memory and the time it took to run them (``busy_s``). ``task``: rig (as a dict), keys, cases [(index, values)], series, series_every, and
-    the sweep's fingerprint (optional: the rig is then read once per worker)."""
+    """Run the cases of one chunk; returns the rows as columns plus the worker's identity, its peak
+    memory and the time the cases took (``busy_s``). ``task``: rig (as a dict), keys, cases
+    [(index, values)], series, series_every, and the sweep's fingerprint (optional: the rig is then
+    read once per worker)."""
     rig = _chunk_rig(task)
     start = time.perf_counter()
     rows = run_cases(rig, task["keys"], [values for _, values in task["cases"]], task["series"], task["series_every"])
