@@ -186,7 +186,8 @@ def test_the_report_says_how_busy_the_workers_were(tmp_path, capsys, monkeypatch
     again = json.loads(capsys.readouterr().out)
     assert again["busy_s"] == 0.0 and again["utilization"] == 0.0
     assert main([a for a in base if a != "--json"] + ["--overwrite"]) == 0
-    assert "busy " in capsys.readouterr().out  # the human report says it too
+    human = capsys.readouterr().out
+    assert "1 worker process, busy " in human  # the human report says it too
 
 
 def test_default_chunks_are_long_enough_to_pay_for_their_part_file(rig):

@@ -118,6 +118,12 @@ def run(args) -> int:
         progress.close()
 
 
+def _workers_text(n: int, executor: str) -> str:
+    """``2 worker processes``, ``1 worker thread``, ``3 Dask workers``."""
+    noun = {"processes": "worker process", "threads": "worker thread"}.get(executor, "Dask worker")
+    return f"{n} {noun}" + ("" if n == 1 else "es" if noun.endswith("process") else "s")
+
+
 def _write_report(args, report) -> None:
     if args.json:
         sys.stdout.write(json.dumps(report.as_dict()) + "\n")
@@ -127,7 +133,7 @@ def _write_report(args, report) -> None:
             f"sweep: {report.cases} cases, {report.ok} ok" + (f", failed: {failed}" if failed else "")
             + (f" ({report.resumed_cases} done before)" if report.resumed_cases else "")
             + f"; {report.computed_cases} computed in {report.seconds:.2f} s ({report.runs_per_s:.1f} runs/s, "
-            f"{report.workers} {report.executor} workers"
+            f"{_workers_text(report.workers, report.executor)}"
             + (f", busy {100 * report.utilization:.0f} % of the time" if report.utilization else "")
             + f"); wrote {report.out}\n")
 
