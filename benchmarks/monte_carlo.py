@@ -43,7 +43,7 @@ def main() -> None:
             print(f"{n:6d} cases: process {wall:6.2f} s, sweep {r['seconds']:6.2f} s, {r['runs_per_s']:7.1f} runs/s "
                   f"({r['steady_runs_per_s']:.1f} once every worker is busy), "
                   f"CPU {r['cpu_s']:6.2f} s ({r['cpu_s'] / n * 1e3:.2f} ms/case), peak {r['peak_mb']:.0f} MB, "
-                  f"{r['workers']} workers, {r['ok']} ok, workers busy {100 * r.get('utilization', 0.0):.0f} % of the time")
+                  f"{r['workers']} workers, {r['ok']} ok, workers busy {100 * r['utilization']:.0f} % of the time")
     print(json.dumps(rows))
 
 

@@ -36,6 +36,25 @@ def short(rig):
     return rig.replace(sim={"duration": 0.5})
 
 
+def _exit_in_a_worker(parent):
+    if os.getpid() != parent:  # the first item runs in this process
+        os._exit(3)
+    return parent
+
+
+def test_a_worker_that_dies_is_one_clear_error_after_which_the_pool_is_gone():
+    import gc
+
+    from pamarm.study.sweep import SweepError, executor_pool
+
+    with pytest.raises(SweepError, match=r"^a worker process died \(out of memory or killed\?\)$"):
+        map_runs(_exit_in_a_worker, [os.getpid()] * 6, workers=2)
+    with pytest.raises(SweepError, match=r"^a worker process died \(out of memory or killed\?\); run it again$"):
+        with executor_pool(2, hint="run it again") as pool:
+            pool.submit(os._exit, 3).result()
+    assert gc.get_freeze_count() == 0  # the pool's freeze ended with it
+
+
 def _gc_state(_):
     import gc
 

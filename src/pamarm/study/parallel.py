@@ -51,23 +51,17 @@ def map_runs(fn: Callable[[T], R], items: Iterable[T], *, workers: int | None = 
             if progress is not None:
                 progress(done, total)
         return results
-    from pamarm.study.sweep import SweepError
+    import concurrent.futures as cf
 
     size = max(1, math.ceil((total - 1) / (workers * TASKS_PER_WORKER)))
     starts = range(1, total, size)
-    with executor_pool(workers, executor) as pool:
-        import concurrent.futures as cf
-        from concurrent.futures.process import BrokenProcessPool
-
-        try:
-            futures = {pool.submit(_run_chunk, fn, items[s:s + size]): s for s in starts}
-            for f in cf.as_completed(futures):
-                s = futures[f]
-                chunk = f.result()
-                results[s:s + len(chunk)] = chunk
-                done += len(chunk)
-                if progress is not None:
-                    progress(done, total)
-        except BrokenProcessPool:
-            raise SweepError("a worker process died (out of memory or killed?)") from None
+    with executor_pool(workers, executor) as pool:  # a worker's death: SweepError
+        futures = {pool.submit(_run_chunk, fn, items[s:s + size]): s for s in starts}
+        for f in cf.as_completed(futures):
+            s = futures[f]
+            chunk = f.result()
+            results[s:s + len(chunk)] = chunk
+            done += len(chunk)
+            if progress is not None:
+                progress(done, total)
     return results

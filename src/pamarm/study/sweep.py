@@ -809,10 +809,11 @@ def _die_with_parent(parent: int) -> None:
 
 
 @contextlib.contextmanager
-def executor_pool(workers: int, executor: str = "processes"):
+def executor_pool(workers: int, executor: str = "processes", *, hint: str = ""):
     """The local executor of sweeps (and of compare and tune, :mod:`pamarm.study.parallel`), shut
     down when the block ends: ``workers`` forked processes that exit with this one and leave Ctrl-C
-    to it, or threads around the GIL-free kernel.
+    to it, or threads around the GIL-free kernel. A worker process that dies (a broken pool) is a
+    :class:`SweepError` out of the block, its message followed by ``hint``.
 
     Before the pool's imports and its fork, the garbage collector's objects are frozen
     (:func:`gc.freeze`) until the pool is shut down, unless they are frozen already (the ``pamarm``
@@ -841,11 +842,16 @@ def executor_pool(workers: int, executor: str = "processes"):
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
+        from concurrent.futures.process import BrokenProcessPool
+
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
                                    initargs=(os.getpid(),))
         try:
             yield pool
+        except BrokenProcessPool:
+            died = "a worker process died (out of memory or killed?)"
+            raise SweepError(f"{died}; {hint}" if hint else died) from None
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
     finally:
@@ -858,17 +864,13 @@ def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[d
         for t in tasks:
             yield run_chunk(t)
         return
-    with executor_pool(workers, executor) as pool:
-        import concurrent.futures as cf
-        from concurrent.futures.process import BrokenProcessPool
+    import concurrent.futures as cf
 
-        try:
-            futures = [pool.submit(run_chunk, t) for t in tasks]
-            for f in cf.as_completed(futures):
-                yield f.result()
-        except BrokenProcessPool:
-            raise SweepError("a worker process died (out of memory or killed?); the finished chunks are kept: "
-                             "run the same command again to resume") from None
+    with executor_pool(workers, executor, hint="the finished chunks are kept: run the same command again to "
+                       "resume") as pool:
+        futures = [pool.submit(run_chunk, t) for t in tasks]
+        for f in cf.as_completed(futures):
+            yield f.result()
 
 
 _SCHEDULER = re.compile(r"(?:(tcp|tls|inproc|ucx|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)(?::([0-9]{1,5}))?")
