@@ -17,6 +17,29 @@ def rig():
     """The built-in rig (the paper's case)."""
     return load_rig()
 
+
+#: the signal the next fork of this process sends to the parent (see ``signal_after_fork``)
+_AFTER_FORK: list = []
+
+
+def _signal_after_fork():
+    if _AFTER_FORK:
+        os.kill(os.getpid(), _AFTER_FORK.pop())
+
+
+@pytest.fixture
+def signal_after_fork():
+    """``arm(signum)``: the next fork of this process sends ``signum`` to this (the parent)
+    process from the fork's own callbacks, as a Ctrl-C that comes just while a process forks.
+    A fork hook cannot be removed once registered: it is registered once and stays unarmed."""
+    if not hasattr(os, "register_at_fork"):
+        pytest.skip("no fork on this system")
+    if not getattr(_signal_after_fork, "registered", False):
+        os.register_at_fork(after_in_parent=_signal_after_fork)
+        _signal_after_fork.registered = True
+    yield _AFTER_FORK.append
+    _AFTER_FORK.clear()
+
 from hypothesis import settings
 
 # compiled kernels make the first example slow (compilation or cache load): no per-example deadline

@@ -230,6 +230,30 @@ def test_long_commands_show_one_tqdm_bar_and_quiet_silences_it(argv, desc, tmp_p
     assert capsys.readouterr().err == ""
 
 
+def test_a_ctrl_c_while_a_bar_is_built_comes_after_it_is_whole(monkeypatch):
+    # tqdm's bar cut half-built by Ctrl-C printed "Exception ignored ... has no attribute 'pos'" and a
+    # traceback when it was collected: the bar is built with the stops deferred, raised right after
+    import os
+    import signal
+
+    from pamarm import _progress
+
+    class Bar:
+        def __init__(self, **kw):
+            os.kill(os.getpid(), signal.SIGINT)  # the Ctrl-C comes in the middle of the bar's set-up
+            self.n, self.total, self.whole = 0, kw["total"], True
+
+        def close(self):
+            pass
+
+    progress = _progress.Progress("sweep")
+    monkeypatch.setattr(progress, "_tqdm", lambda: Bar)
+    with pytest.raises(KeyboardInterrupt):
+        progress(0, 10)
+    assert progress.bar.whole and progress.bar.total == 10
+    progress.close()
+
+
 def test_a_notice_says_when_the_first_run_compiles(monkeypatch, capsys, rig):
     from pamarm import _progress
     from pamarm.sim import setup

@@ -13,8 +13,8 @@ ROOT = Path(pamarm.__file__).resolve().parent
 
 #: Lowest first; a module may import its own layer and the ones below.
 LAYERS = (
-    ("base", ("pamarm._version", "pamarm._jit", "pamarm._files", "pamarm._text", "pamarm.errors", "pamarm.units",
-              "pamarm.metrics")),
+    ("base", ("pamarm._version", "pamarm._jit", "pamarm._files", "pamarm._interrupt", "pamarm._text", "pamarm.errors",
+              "pamarm.units", "pamarm.metrics")),
     ("models", ("pamarm.models",)),
     ("control", ("pamarm.control", "pamarm._laws")),
     ("parameters", ("pamarm.params", "pamarm._keys")),

@@ -55,6 +55,128 @@ def test_a_worker_that_dies_is_one_clear_error_after_which_the_pool_is_gone():
     assert gc.get_freeze_count() == 0  # the pool's freeze ended with it
 
 
+def _interrupted_before_init(original):
+    """A worker initializer to which a Ctrl-C comes between the fork and its own set-up."""
+
+    def init(*args):
+        import signal
+
+        os.kill(os.getpid(), signal.SIGINT)  # as a terminal's Ctrl-C reaches the whole process group
+        original(*args)
+
+    return init
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the workers are forked")
+def test_a_ctrl_c_that_reaches_a_worker_before_it_ignores_ctrl_c_leaves_it_alive(monkeypatch):
+    # a worker's first instructions after the fork had the sweep process's Ctrl-C handler: a Ctrl-C
+    # just then raised KeyboardInterrupt in the worker (a traceback, a broken pool and a SweepError
+    # instead of the sweep's clean stop). The workers are forked with the stops deferred, so they
+    # start with a handler that only records them, until they ignore Ctrl-C
+    from pamarm.study import sweep as W
+
+    monkeypatch.setattr(W, "_worker_init", _interrupted_before_init(W._worker_init))
+    with W.executor_pool(2) as pool:
+        pids = set(pool.map(_pid_after, [0.05] * 8))
+    assert len(pids) == 2
+
+
+def test_a_ctrl_c_during_the_pools_fork_leaves_no_worker_behind(signal_after_fork):
+    # a Ctrl-C that came while the pool forked was raised in the fork's own callbacks, which print
+    # "Exception ignored" and go on (the sweep ran to its end); or, handed by the system to another
+    # thread (a process has some: pyarrow's, a pool's), in the main thread between the forks, and
+    # the pool did not know the worker it had just forked, which waited for work for ever (and
+    # the process for it at its exit). Deferred over the fork, it is raised as the pool starts,
+    # and the whole pool is shut down
+    import multiprocessing
+    import signal
+    import threading
+
+    from pamarm.study.sweep import executor_pool
+
+    done = threading.Event()
+    other = threading.Thread(target=done.wait, daemon=True)  # a thread the signal may be handed to
+    other.start()
+    signal_after_fork(signal.SIGINT)
+    ran = False
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with executor_pool(2) as pool:
+                pool.submit(int).result()  # (the old pool forked at its first task)
+                ran = True
+    finally:
+        done.set()
+    assert not ran and not multiprocessing.active_children()
+
+
+def test_a_deferred_stop_is_raised_where_it_is_checked_and_at_the_blocks_end():
+    import signal
+
+    from pamarm._interrupt import StopsDeferred
+
+    before = signal.getsignal(signal.SIGINT)
+    with StopsDeferred() as stops:
+        os.kill(os.getpid(), signal.SIGINT)
+        reached = True  # no KeyboardInterrupt in the middle of the block
+        assert stops.signum == signal.SIGINT
+        with pytest.raises(KeyboardInterrupt):
+            stops.check()
+        assert signal.getsignal(signal.SIGINT) is before  # put back once taken
+    with pytest.raises(KeyboardInterrupt):
+        with StopsDeferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            reached_end = True
+    assert reached and reached_end and signal.getsignal(signal.SIGINT) is before
+    with StopsDeferred() as stops:  # nothing came: nothing is raised
+        stops.check()
+    # a signal with the system's own action is left alone
+    if hasattr(signal, "SIGHUP") and signal.getsignal(signal.SIGHUP) is signal.SIG_DFL:
+        with StopsDeferred():
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL
+
+
+def _ctrl_c_to_the_parent(item):
+    import signal
+    import time
+
+    parent, once = item
+    if os.getpid() != parent:  # in a worker (map_runs runs the first item in this process)
+        try:
+            os.close(os.open(once, os.O_CREAT | os.O_EXCL))  # one Ctrl-C, from the first worker item
+            os.kill(parent, signal.SIGINT)
+        except FileExistsError:
+            pass
+        time.sleep(0.5)
+    return parent
+
+
+def test_a_ctrl_c_while_map_runs_waits_stops_it_with_its_pool(monkeypatch, tmp_path):
+    # the Ctrl-C is recorded while the process is in the pool's calls, and raised between them
+    import multiprocessing
+    import time
+
+    from pamarm.study import sweep as W
+
+    checks = []
+    check = W.StopsDeferred.check
+    monkeypatch.setattr(W.StopsDeferred, "check", lambda self: (checks.append(self.signum), check(self)))
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        map_runs(_ctrl_c_to_the_parent, [(os.getpid(), str(tmp_path / "once"))] * 40, workers=2)
+    assert time.monotonic() - t0 < 30  # not the 40 x 0.5 s of all the items on two workers
+    assert checks and checks[-1] is not None  # raised by a check, not where the signal came
+    assert not multiprocessing.active_children()
+
+
+def _pid_after(seconds):
+    import signal
+    import time
+
+    time.sleep(seconds)
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    return os.getpid()
+
+
 def _gc_state(_):
     import gc
 

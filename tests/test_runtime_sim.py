@@ -228,6 +228,43 @@ def test_stop_request_reaches_the_safe_state(rig):
     assert report.safe_state_latency_us <= (0.1 + SCHEDULING_SLACK) * 1e6
 
 
+def test_a_ctrl_c_that_reaches_the_rig_process_before_it_ignores_it_leaves_it_running(rig, monkeypatch):
+    # the rig process started with the host's Ctrl-C handler: a Ctrl-C (to the whole process group)
+    # just after the fork killed it before it ignored Ctrl-C. It is forked with the stops deferred,
+    # so it starts with a handler that only records them, until it ignores them
+    from pamarm.runtime import plant
+
+    serve = plant.serve_udp
+
+    def interrupted_first(*args):
+        os.kill(os.getpid(), signal.SIGINT)  # the Ctrl-C comes before the rig has set its handlers
+        serve(*args)
+
+    monkeypatch.setattr(plant, "serve_udp", interrupted_first)
+    r = rig.replace(sim={"duration": 0.1})
+    report = run(r, lockstep=True)
+    assert report.safe_state is None and report.complete
+
+
+def test_a_stop_signal_while_the_rig_process_forks_stops_the_command(rig, signal_after_fork):
+    # a SIGTERM that came while the host forked the rig process was raised in the fork's own
+    # callbacks, which print "Exception ignored" and go on: the run started anyway. Deferred over
+    # the fork, it is raised as the fork ends, and the rig process is stopped with the backend
+    from pamarm.runtime.loop import Interrupted, StopSignals
+
+    r = rig.replace(sim={"duration": 0.1})
+    backend = SimBackend(r, lockstep=True)
+    backend.prepare(r.controller.sample_period)
+    signal_after_fork(signal.SIGTERM)
+    try:
+        with StopSignals() as signals, pytest.raises(Interrupted):
+            backend.open(r.controller.sample_period, r.safety.command_timeout)
+    finally:
+        backend.close()
+    assert signals.exit_status == 128 + signal.SIGTERM
+    assert not backend.process.is_alive()
+
+
 def test_difference_velocity_when_the_loop_estimates_it(rig):
     r = rig.replace(sensors={"velocity": "difference"}, sim={"duration": 0.3})
     report = run(r, lockstep=True)

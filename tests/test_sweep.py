@@ -305,9 +305,10 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_chunks(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130
-    assert err.strip().splitlines()[-1].endswith("run the same command again to resume")
-    assert "Traceback" not in err and not (out / "sweep.parquet").exists()
+    assert proc.returncode == 130, err[-2000:]
+    assert err.strip().splitlines()[-1].endswith("run the same command again to resume"), err[-2000:]
+    assert "Traceback" not in err and "Exception ignored" not in err, err[-2000:]
+    assert not (out / "sweep.parquet").exists()
     assert len(list(parts.glob("chunk-*.parquet"))) >= 2
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import re
 import sys
 
+from pamarm._interrupt import StopsDeferred
+
 NOTICE = ("compiling the simulation kernel (once per machine and pamarm version, up to a minute; later runs "
           "load it from the cache)")
 
@@ -45,8 +47,9 @@ class Progress:
     def _open(self, total: int, initial: int = 0, desc: str | None = None):
         self.close()
         tqdm = self._tqdm()
-        self.bar = tqdm(total=total, initial=initial, unit=self.unit, file=sys.stderr, dynamic_ncols=True,
-                        mininterval=0.25, desc=desc or self.desc, smoothing=0.1, leave=True)
+        with StopsDeferred():  # a bar cut half-built by Ctrl-C printed a traceback when it was collected
+            self.bar = tqdm(total=total, initial=initial, unit=self.unit, file=sys.stderr, dynamic_ncols=True,
+                            mininterval=0.25, desc=desc or self.desc, smoothing=0.1, leave=True)
 
     def __call__(self, done: int, total: int, resumed: int = 0) -> None:
         if self.quiet:

@@ -13,6 +13,7 @@ import select
 import socket
 import time
 
+from pamarm._interrupt import StopsDeferred
 from pamarm.params import ParameterError, Rig
 from pamarm.runtime import protocol as P
 from pamarm.runtime.interface import Command, FrameError, RigBackend, RigError, SensorFrame, TransportError
@@ -202,7 +203,10 @@ class SimBackend(FramedBackend):
         ctx = multiprocessing.get_context("fork")
         self.process = ctx.Process(target=serve_udp, name="pamarm-sim-rig", daemon=True,
                                    args=(self.plant, rig_sock, self.sock.getsockname()[1], self.pre_step))
-        self.process.start()
+        # a stop signal in the fork would reach the rig process before it ignores it (and kill
+        # it), or be swallowed here by the fork's callbacks: deferred, it is raised once the fork is done
+        with StopsDeferred():
+            self.process.start()
         rig_sock.close()
         super().open(sample_period, command_timeout, notify)
 

@@ -32,7 +32,8 @@ def map_runs(fn: Callable[[T], R], items: Iterable[T], *, workers: int | None = 
     and the muscle table instead of building them each. ``progress(done, total)`` is called as
     results come in.
     """
-    from pamarm.study.sweep import executor_pool, local_workers
+    from pamarm._interrupt import StopsDeferred
+    from pamarm.study.sweep import as_finished, executor_pool, local_workers
 
     items = list(items)
     total = len(items)
@@ -51,13 +52,12 @@ def map_runs(fn: Callable[[T], R], items: Iterable[T], *, workers: int | None = 
             if progress is not None:
                 progress(done, total)
         return results
-    import concurrent.futures as cf
-
     size = max(1, math.ceil((total - 1) / (workers * TASKS_PER_WORKER)))
     starts = range(1, total, size)
-    with executor_pool(workers, executor) as pool:  # a worker's death: SweepError
+    # a worker's death: SweepError; a Ctrl-C: raised between two calls into the pool
+    with executor_pool(workers, executor) as pool, StopsDeferred() as stops:
         futures = {pool.submit(_run_chunk, fn, items[s:s + size]): s for s in starts}
-        for f in cf.as_completed(futures):
+        for f in as_finished(futures, stops):
             s = futures[f]
             chunk = f.result()
             results[s:s + len(chunk)] = chunk

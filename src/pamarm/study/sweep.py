@@ -39,6 +39,7 @@ import numpy as np
 
 from pamarm._version import __version__
 from pamarm import metrics as M
+from pamarm._interrupt import StopsDeferred
 from pamarm._files import FolderLock, TEXT_FILE_LIMIT, atomic_output, read_user_bytes, remove_stale_temporaries
 from pamarm._text import excerpt, number_text, parse_float, parse_int, printable
 from pamarm.params import (MAX_STEPS_PER_SAMPLE, ParameterError, field_metadata, PamarmError, Rig, coerce_override,
@@ -775,7 +776,8 @@ PARENT_POLL_S = 0.5
 def _worker_init(parent: int | None = None) -> None:
     """A worker exits when the sweep process dies, however it dies (``kill -9`` too): Linux kills
     it at once (``PR_SET_PDEATHSIG``); elsewhere, and as a second line, a thread polls the parent.
-    Ctrl-C is for the sweep process, which stops the pool and keeps the finished chunks."""
+    Ctrl-C is for the sweep process, which stops the pool and keeps the finished chunks (until
+    here, a worker has the handlers that only record a stop, :func:`_fork_workers`)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -806,6 +808,18 @@ def _die_with_parent(parent: int) -> None:
                 os._exit(1)
 
     threading.Thread(target=watch, name="pamarm-parent-watch", daemon=True).start()
+
+
+def _fork_workers(pool) -> None:
+    """Fork every worker of the process ``pool`` now, with the stop signals deferred
+    (:class:`~pamarm._interrupt.StopsDeferred`): a pool forks all its workers at its first task,
+    in the thread that submits it (the task here does nothing). A Ctrl-C in the fork otherwise
+    could leave a worker the pool did not know (it waited for work for ever, and this process for
+    it at its exit), be swallowed by the fork's callbacks (the sweep ran on to its end), or reach
+    a worker before it ignored Ctrl-C (a traceback and a broken pool). Deferred, it is raised
+    here once the fork is done."""
+    with StopsDeferred():
+        pool.submit(int)
 
 
 @contextlib.contextmanager
@@ -848,6 +862,8 @@ def executor_pool(workers: int, executor: str = "processes", *, hint: str = ""):
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
                                    initargs=(os.getpid(),))
         try:
+            if ctx.get_start_method() == "fork":
+                _fork_workers(pool)
             yield pool
         except BrokenProcessPool:
             died = "a worker process died (out of memory or killed?)"
@@ -859,17 +875,39 @@ def executor_pool(workers: int, executor: str = "processes", *, hint: str = ""):
             gc.unfreeze()
 
 
+#: how often a process that waits for its pool's results looks for a deferred stop signal [s]
+STOP_POLL_S = 0.2
+
+
+def as_finished(futures, stops: StopsDeferred) -> Iterable:
+    """The ``futures`` as they finish (as :func:`concurrent.futures.as_completed`), with the
+    deferred stop signals ``stops`` checked after each and at least every :data:`STOP_POLL_S`
+    while none finishes: a Ctrl-C is raised here, between two calls into the pool, and never
+    inside one while it holds a lock of the pool's queues or futures (which left the pool's
+    manager thread, and the shut-down that joins it, waiting for ever)."""
+    import concurrent.futures as cf
+
+    pending = set(futures)
+    while pending:
+        try:
+            for f in cf.as_completed(pending, timeout=STOP_POLL_S):
+                pending.discard(f)
+                stops.check()
+                yield f
+        except cf.TimeoutError:
+            pass
+        stops.check()
+
+
 def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[dict]:
     if workers <= 1 or len(tasks) <= 1:
         for t in tasks:
             yield run_chunk(t)
         return
-    import concurrent.futures as cf
-
     with executor_pool(workers, executor, hint="the finished chunks are kept: run the same command again to "
-                       "resume") as pool:
+                       "resume") as pool, StopsDeferred() as stops:
         futures = [pool.submit(run_chunk, t) for t in tasks]
-        for f in cf.as_completed(futures):
+        for f in as_finished(futures, stops):
             yield f.result()
 
 
