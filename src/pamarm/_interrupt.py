@@ -60,13 +60,17 @@ class StopsDeferred:
 
     def check(self) -> None:
         """If a stop came, put the handlers back and call its own handler now (which raises)."""
-        if self.signum is None:
-            return
-        handler = self._restore().get(self.signum)
+        if self.signum is not None:
+            self._take(self._restore())
+
+    def _take(self, previous: dict) -> None:
+        handler = previous.get(self.signum)
         if handler is not None:
             handler(self.signum, None)
 
     def __exit__(self, kind, value, tb) -> None:
-        if kind is None:
-            self.check()  # a stop that came after the last check is not lost
-        self._restore()
+        # the handlers first, then what came before: a stop between the two is raised by its own
+        # handler, and none is lost
+        previous = self._restore()
+        if kind is None and self.signum is not None:
+            self._take(previous)
