@@ -1,5 +1,6 @@
 import math
 import os
+import signal
 import tempfile
 
 import pytest
@@ -45,3 +46,12 @@ from hypothesis import settings
 # compiled kernels make the first example slow (compilation or cache load): no per-example deadline
 settings.register_profile("pamarm", deadline=None)
 settings.load_profile("pamarm")
+
+
+@pytest.fixture
+def ctrl_c_raises():
+    """Ctrl-C raises KeyboardInterrupt in this process for the test (Python's own handler),
+    whatever an earlier test left installed; put back afterwards."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)

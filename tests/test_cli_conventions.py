@@ -230,7 +230,7 @@ def test_long_commands_show_one_tqdm_bar_and_quiet_silences_it(argv, desc, tmp_p
     assert capsys.readouterr().err == ""
 
 
-def test_a_ctrl_c_while_a_bar_is_built_comes_after_it_is_whole(monkeypatch):
+def test_a_ctrl_c_while_a_bar_is_built_comes_after_it_is_whole(monkeypatch, ctrl_c_raises):
     # tqdm's bar cut half-built by Ctrl-C printed "Exception ignored ... has no attribute 'pos'" and a
     # traceback when it was collected: the bar is built with the stops deferred, raised right after
     import os

@@ -68,7 +68,7 @@ def _interrupted_before_init(original):
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="the workers are forked")
-def test_a_ctrl_c_that_reaches_a_worker_before_it_ignores_ctrl_c_leaves_it_alive(monkeypatch):
+def test_a_ctrl_c_that_reaches_a_worker_before_it_ignores_ctrl_c_leaves_it_alive(monkeypatch, ctrl_c_raises):
     # a worker's first instructions after the fork had the sweep process's Ctrl-C handler: a Ctrl-C
     # just then raised KeyboardInterrupt in the worker (a traceback, a broken pool and a SweepError
     # instead of the sweep's clean stop). The workers are forked with the stops deferred, so they
@@ -81,7 +81,7 @@ def test_a_ctrl_c_that_reaches_a_worker_before_it_ignores_ctrl_c_leaves_it_alive
     assert len(pids) == 2
 
 
-def test_a_ctrl_c_during_the_pools_fork_leaves_no_worker_behind(signal_after_fork):
+def test_a_ctrl_c_during_the_pools_fork_leaves_no_worker_behind(signal_after_fork, ctrl_c_raises):
     # a Ctrl-C that came while the pool forked was raised in the fork's own callbacks, which print
     # "Exception ignored" and go on (the sweep ran to its end); or, handed by the system to another
     # thread (a process has some: pyarrow's, a pool's), in the main thread between the forks, and
@@ -109,7 +109,7 @@ def test_a_ctrl_c_during_the_pools_fork_leaves_no_worker_behind(signal_after_for
     assert not ran and not multiprocessing.active_children()
 
 
-def test_a_deferred_stop_is_raised_where_it_is_checked_and_at_the_blocks_end():
+def test_a_deferred_stop_is_raised_where_it_is_checked_and_at_the_blocks_end(ctrl_c_raises):
     import signal
 
     from pamarm._interrupt import StopsDeferred
@@ -150,22 +150,42 @@ def _ctrl_c_to_the_parent(item):
     return parent
 
 
-def test_a_ctrl_c_while_map_runs_waits_stops_it_with_its_pool(monkeypatch, tmp_path):
+def test_a_ctrl_c_while_map_runs_waits_stops_it_with_its_pool(tmp_path, ctrl_c_raises):
     # the Ctrl-C is recorded while the process is in the pool's calls, and raised between them
     import multiprocessing
     import time
 
-    from pamarm.study import sweep as W
-
-    checks = []
-    check = W.StopsDeferred.check
-    monkeypatch.setattr(W.StopsDeferred, "check", lambda self: (checks.append(self.signum), check(self)))
     t0 = time.monotonic()
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt) as info:
         map_runs(_ctrl_c_to_the_parent, [(os.getpid(), str(tmp_path / "once"))] * 40, workers=2)
     assert time.monotonic() - t0 < 30  # not the 40 x 0.5 s of all the items on two workers
-    assert checks and checks[-1] is not None  # raised by a check, not where the signal came
+    assert "_take" in [entry.name for entry in info.traceback]  # raised by the deferral, not where it came
     assert not multiprocessing.active_children()
+
+
+def _fail_at_the_first_chunk(done, total, resumed=0):
+    if done:
+        raise RuntimeError("the caller failed")
+
+
+def test_a_sweep_whose_caller_fails_leaves_the_signal_handlers_as_they_were(rig, tmp_path):
+    # the deferral spanned the results' generator: a caller that failed while holding a result left
+    # the generator, and with it the recording handler, alive as long as the error's traceback
+    # was (in a notebook, for ever): every later Ctrl-C was recorded and lost; and so did the pool,
+    # with its workers and its frozen heap
+    import gc
+    import multiprocessing
+    import signal
+
+    from pamarm.study import sweep as W
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    spec = W.build_spec(rig.replace(sim={"duration": 0.05}), [W.parse_param("task.load=1,2,3,4,5,6")], chunk_size=1)
+    with pytest.raises(RuntimeError, match="the caller failed") as info:
+        W.run_sweep(spec, tmp_path / "s.parquet", workers=2, progress=_fail_at_the_first_chunk)
+    assert info.traceback  # the failed call's frames, and what they hold, are alive here
+    assert {s: signal.getsignal(s) for s in before} == before
+    assert not multiprocessing.active_children() and gc.get_freeze_count() == 0  # and the pool is gone
 
 
 def _pid_after(seconds):

@@ -228,7 +228,8 @@ def test_stop_request_reaches_the_safe_state(rig):
     assert report.safe_state_latency_us <= (0.1 + SCHEDULING_SLACK) * 1e6
 
 
-def test_a_ctrl_c_that_reaches_the_rig_process_before_it_ignores_it_leaves_it_running(rig, monkeypatch):
+def test_a_ctrl_c_that_reaches_the_rig_process_before_it_ignores_it_leaves_it_running(rig, monkeypatch,
+                                                                                     ctrl_c_raises):
     # the rig process started with the host's Ctrl-C handler: a Ctrl-C (to the whole process group)
     # just after the fork killed it before it ignored Ctrl-C. It is forked with the stops deferred,
     # so it starts with a handler that only records them, until it ignores them

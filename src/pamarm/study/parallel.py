@@ -55,9 +55,10 @@ def map_runs(fn: Callable[[T], R], items: Iterable[T], *, workers: int | None = 
     size = max(1, math.ceil((total - 1) / (workers * TASKS_PER_WORKER)))
     starts = range(1, total, size)
     # a worker's death: SweepError; a Ctrl-C: raised between two calls into the pool
-    with executor_pool(workers, executor) as pool, StopsDeferred() as stops:
-        futures = {pool.submit(_run_chunk, fn, items[s:s + size]): s for s in starts}
-        for f in as_finished(futures, stops):
+    with executor_pool(workers, executor) as pool:
+        with StopsDeferred():
+            futures = {pool.submit(_run_chunk, fn, items[s:s + size]): s for s in starts}
+        for f in as_finished(futures):
             s = futures[f]
             chunk = f.result()
             results[s:s + len(chunk)] = chunk

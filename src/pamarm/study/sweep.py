@@ -879,24 +879,29 @@ def executor_pool(workers: int, executor: str = "processes", *, hint: str = ""):
 STOP_POLL_S = 0.2
 
 
-def as_finished(futures, stops: StopsDeferred) -> Iterable:
-    """The ``futures`` as they finish (as :func:`concurrent.futures.as_completed`), with the
-    deferred stop signals ``stops`` checked after each and at least every :data:`STOP_POLL_S`
-    while none finishes: a Ctrl-C is raised here, between two calls into the pool, and never
-    inside one while it holds a lock of the pool's queues or futures (which left the pool's
-    manager thread, and the shut-down that joins it, waiting for ever)."""
+def as_finished(futures) -> Iterable:
+    """The ``futures`` as they finish (as :func:`concurrent.futures.as_completed`), waited for
+    with the stop signals deferred (:class:`~pamarm._interrupt.StopsDeferred`) and taken between
+    two waits, at least every :data:`STOP_POLL_S`: a Ctrl-C is never raised inside the pool's code
+    while it holds a lock of its queues or futures (which left the pool's manager thread, and the
+    shut-down that joins it, waiting for ever). Nothing is deferred while the caller has a future:
+    a caller that stops iterating (an error) leaves the handlers as they were."""
     import concurrent.futures as cf
 
     pending = set(futures)
     while pending:
-        try:
-            for f in cf.as_completed(pending, timeout=STOP_POLL_S):
-                pending.discard(f)
-                stops.check()
-                yield f
-        except cf.TimeoutError:
-            pass
-        stops.check()
+        with StopsDeferred():
+            finished = cf.as_completed(pending, timeout=STOP_POLL_S)
+        while True:
+            with StopsDeferred():
+                try:
+                    f = next(finished, None)
+                except cf.TimeoutError:
+                    f = None
+            if f is None:
+                break
+            pending.discard(f)
+            yield f
 
 
 def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[dict]:
@@ -905,9 +910,10 @@ def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[d
             yield run_chunk(t)
         return
     with executor_pool(workers, executor, hint="the finished chunks are kept: run the same command again to "
-                       "resume") as pool, StopsDeferred() as stops:
-        futures = [pool.submit(run_chunk, t) for t in tasks]
-        for f in as_finished(futures, stops):
+                       "resume") as pool:
+        with StopsDeferred():
+            futures = [pool.submit(run_chunk, t) for t in tasks]
+        for f in as_finished(futures):
             yield f.result()
 
 
@@ -1096,25 +1102,28 @@ def _run_locked(spec, out, parts, workers, executor, scheduler, overwrite, progr
     arrived, steady_cases, steady_start, steady_end = 0, 0, 0.0, 0.0
     busy = 0.0
     seen: set[str] = set()  # the workers that returned chunks
-    for res in results:
-        arrived += 1
-        busy += res.get("busy_s", 0.0)  # a result of an older worker (a Dask cluster's) may lack it
-        seen.add(res["worker"])
-        if arrived == first_chunks:
-            steady_start = time.perf_counter()
-        elif arrived > first_chunks:
-            steady_end = time.perf_counter()
-            steady_cases += len(res["case"])
-        table = chunk_table(spec, res)
-        _atomic_parquet(table, _chunk_path(parts, res["chunk"]))
-        if kept_bytes + table.nbytes <= KEPT_TABLE_BYTES:
-            kept[res["chunk"]] = table
-            kept_bytes += table.nbytes
-        if res["worker"] != f"{os.uname().nodename}:{os.getpid()}":
-            worker_peaks[res["worker"]] = max(worker_peaks.get(res["worker"], 0), res["peak_rss"])
-        finished += len(res["case"])
-        if progress:
-            progress(finished, spec.n_cases, resumed)
+    # closed however the loop ends: a caller's error (its traceback holds this frame) must not keep
+    # the pool, its workers and the results' generator alive
+    with contextlib.closing(results):
+        for res in results:
+            arrived += 1
+            busy += res.get("busy_s", 0.0)  # a result of an older worker (a Dask cluster's) may lack it
+            seen.add(res["worker"])
+            if arrived == first_chunks:
+                steady_start = time.perf_counter()
+            elif arrived > first_chunks:
+                steady_end = time.perf_counter()
+                steady_cases += len(res["case"])
+            table = chunk_table(spec, res)
+            _atomic_parquet(table, _chunk_path(parts, res["chunk"]))
+            if kept_bytes + table.nbytes <= KEPT_TABLE_BYTES:
+                kept[res["chunk"]] = table
+                kept_bytes += table.nbytes
+            if res["worker"] != f"{os.uname().nodename}:{os.getpid()}":
+                worker_peaks[res["worker"]] = max(worker_peaks.get(res["worker"], 0), res["peak_rss"])
+            finished += len(res["case"])
+            if progress:
+                progress(finished, spec.n_cases, resumed)
     counts = _assemble(spec, out, parts, kept)
     seconds = time.perf_counter() - start
     computed = spec.n_cases - resumed
