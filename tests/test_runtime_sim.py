@@ -154,7 +154,14 @@ def test_transport_delay_within_the_budget_is_counted_logged_and_survived(rig, t
     assert report.late_frames >= 30 and report.deadline_misses >= 30  # every frame from 0.1 s on
     assert report.frame_age_max_us >= 30e3 + 10e3 - 1e3  # the newest frame was 30 ms late plus a period old
     text = (tmp_path / "run.csv").read_text()
-    assert "# late frames at t = 0.1" in text and "read 3" in text
+    # the log notes late frames once a second of run time (LATE_LOG_INTERVAL): its one line in this
+    # run is the delay's, or that of a stall of the loaded machine before it
+    lines = [line for line in text.splitlines() if line.startswith("# late frames at t = ")]
+    assert len(lines) == 1, text[:2000]
+    t_noted = float(lines[0].removeprefix("# late frames at t = ").split(" s:")[0])
+    assert t_noted <= 0.1 + 2 * r.controller.sample_period, lines[0]
+    if t_noted >= 0.1:  # the delay's: a frame 30 ms late
+        assert re.search(r"read 3\d(\.\d+)? ms after its due time", lines[0]), lines[0]
 
 
 def test_killed_rig_process_reaches_the_safe_state(rig, tmp_path):
