@@ -890,8 +890,7 @@ def as_finished(futures) -> Iterable:
 
     pending = set(futures)
     while pending:
-        with StopsDeferred():
-            finished = cf.as_completed(pending, timeout=STOP_POLL_S)
+        finished = cf.as_completed(pending, timeout=STOP_POLL_S)  # a generator: it waits in next()
         while True:
             with StopsDeferred():
                 try:
