@@ -87,3 +87,28 @@ def test_a_first_run_says_it_is_compiling_and_a_later_one_does_not(tmp_path):
     code, later, err = _on_a_terminal(cmd, env)
     assert code == 0 and err.strip() == ""
     assert json.loads(later) == json.loads(out)
+
+
+def test_the_kernel_benchmark_times_the_floor_with_the_steps_of_each_case():
+    """``benchmarks/bench_kernel.py --floor``: every case is run and reported with its own steps
+    and law (the floor's runs are one step a control sample, the old default five; brake off is the
+    law ``none``), and the ratios are printed (timing itself is not checked here)."""
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_kernel.py"
+    proc = subprocess.run([sys.executable, str(script), "--floor", "--repeat", "1", "--rounds", "1"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    runs = {name: (int(n), law) for name, n, law in
+            re.findall(r"^(.+?): best [0-9.]+ ms, median [0-9.]+ ms over 1 runs; (\d+) steps, .* law (\w+)$",
+                       proc.stdout, re.M)}
+    assert runs == {"midpoint, dt 1 ms (default)": (6000, "energy"),
+                    "euler, dt 0.2 ms (default before 0.2)": (30000, "energy"),
+                    "midpoint, dt 1 ms, brake off": (6000, "none"), "euler, dt 1 ms (floor)": (6000, "energy"),
+                    "euler, dt 1 ms, brake off (floor)": (6000, "none")}, proc.stdout
+    floor, target = map(float, re.search(r"the floor is ([0-9.]+) of the default; the 0.5 ms target is ([0-9.]+)",
+                                         proc.stdout).groups())
+    assert floor > 0 and target > 0
