@@ -4,6 +4,7 @@ import math
 import re
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from pamarm.io.output import write_result
 from pamarm.metrics import METRIC_KEYS
 from pamarm.params import ParameterError
 from pamarm.sim.engine import simulate
-from pamarm.study.reproduce import FILES, reproduce
+from pamarm.study.reproduce import FILES, claims_summary, reproduce
 from pamarm.study.selection import SelectionError, Weights, parse_weights, select
 from pamarm.study.sensitivity import Variant, elasticity
 from pamarm.study.section import run_sweep
@@ -295,6 +296,15 @@ def test_cli_progress_quiet_and_errors(tmp_path):
     rows = read_sweep(tmp_path / "r")
     jv = [num(r["speed_integral_rad"]) for r in rows]
     assert f"selected theta_alpha = {int(np.argmin(jv))} deg" in p.stdout
+    # the line counts the report's claims by verdict, each figure once
+    table = [line.split(" | ") for line in (tmp_path / "r" / "report.md").read_text().splitlines()
+             if line.startswith("| Fig")]
+    claims = [SimpleNamespace(figure=row[0].lstrip("| "), verdict=row[-1].strip(" |*")) for row in table]
+    assert len(claims) >= 4
+    assert f"claims: {claims_summary(claims)} (report.md has each); files in " in p.stdout
+    counted = re.findall(r"(?:claims: |\), )(\d+) ([a-z ]+) \(", p.stdout)
+    assert sorted(v for _, v in counted) == sorted({c.verdict for c in claims})  # each verdict once
+    assert sum(int(n) for n, _ in counted) == len(claims)
     q = cli("reproduce", "--no-sensitivity", "--quiet", "--out", str(tmp_path / "q"))
     assert q.returncode == 0 and q.stderr == ""
     for args, needle in ((["--weights", "2"], "--weights 2: expected two numbers"),
@@ -333,3 +343,16 @@ def test_sensitivity_is_judged_at_the_studys_theta_alpha_when_30_deg_is_not_allo
     md = (tmp_path / "t" / "report.md").read_text()
     choice = rep.selection.theta_alpha_deg
     assert f"J_v({choice:g} deg) / J_v(no brake)" in md and "J_v(30 deg)" not in md
+
+
+def test_the_claims_are_counted_by_verdict_with_each_figure_once():
+    claims = [SimpleNamespace(figure=f, verdict=v) for f, v in (
+        ("Figs 8, 10", "reproduced"), ("Fig 9", "partly reproduced"), ("Fig 9", "partly reproduced"),
+        ("Fig 11", "reproduced"), ("Fig 10", "not checked"))]
+    assert claims_summary(claims) == ("2 reproduced (Figs 8, 10; Fig 11), 2 partly reproduced (Fig 9), "
+                                      "1 not checked (Fig 10)")
+    # the verdicts in their fixed order, whatever the claims' order; an unknown one last
+    assert claims_summary(claims[::-1] + [SimpleNamespace(figure="Fig 7", verdict="odd")]) == (
+        "2 reproduced (Fig 11; Figs 8, 10), 2 partly reproduced (Fig 9), 1 not checked (Fig 10), 1 odd (Fig 7)")
+    assert claims_summary([SimpleNamespace(figure="Fig 9", verdict="not reproduced")]) == "1 not reproduced (Fig 9)"
+    assert claims_summary([]) == ""

@@ -184,11 +184,25 @@ def _reproduce(rig: Rig, folder: OutputFolder, *, weights, measured, sensitivity
     seconds = _time.perf_counter() - start
     return Reproduction(out, written, sweep, selection, claims, found, seconds)
 
+#: the verdicts of the paper's claims, in the order the summary line gives them
+VERDICT_ORDER = ("reproduced", "partly reproduced", "not reproduced", "not checked")
+
+
+def claims_summary(claims) -> str:
+    """The claims' verdicts counted, each with the figures it covers (a figure once, "; " between
+    figures as the report names them): "2 reproduced (Figs 8, 10; Fig 11), 1 not checked (Fig 10)"."""
+    groups: dict[str, list[str]] = {}
+    for c in claims:
+        groups.setdefault(c.verdict, []).append(c.figure)
+    order = [v for v in VERDICT_ORDER if v in groups] + [v for v in groups if v not in VERDICT_ORDER]
+    return ", ".join(f"{len(groups[v])} {v} ({'; '.join(dict.fromkeys(groups[v]))})" for v in order)
+
+
 def selected_summary(rep: Reproduction) -> str:
     """One line for stdout."""
     s = rep.selection
-    verdicts = ", ".join(f"{c.figure}: {c.verdict}" for c in rep.claims)
     return (f"selected theta_alpha = {s.theta_alpha_deg:g} deg (score {s.score[s.index]:.4f}, weights "
-            f"{s.weights.text()}); claims: {verdicts}; files in {rep.out_dir}")
+            f"{s.weights.text()}); claims: {claims_summary(rep.claims) or 'none'} (report.md has each); "
+            f"files in {rep.out_dir}")
 
-__all__ = ["FILES", "Reproduction", "reproduce", "selected_summary"]
+__all__ = ["FILES", "Reproduction", "claims_summary", "reproduce", "selected_summary"]
