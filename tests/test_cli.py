@@ -129,3 +129,19 @@ def test_help_names_the_units_and_every_registered_law(capsys, monkeypatch):
     assert "--theta-alpha DEG" in text and "--target DEG" in text and "--stiffness NM_PER_DEG" in text
     for name, law in LAWS.items():
         assert f"{name}: {law.description}" in text
+
+
+def test_pamarm_help_says_what_pamarm_is_how_to_start_and_lists_every_command(capsys, monkeypatch):
+    from pamarm.cli import COMMANDS, main
+
+    monkeypatch.setenv("COLUMNS", "200")
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    assert "pneumatic artificial muscles" in text and "magnetorheological brake" in text and "2013" in text
+    assert "pamarm reproduce --out results" in text and "pamarm COMMAND --help" in text
+    assert "130 interrupted" in text
+    assert "thin; it parses" not in text  # the module's docstring is for developers
+    for name in COMMANDS:
+        assert f"    {name.replace('_', '-')}" in text, name

@@ -71,8 +71,17 @@ class _Stdout:
         return getattr(self._stream, name)
 
 
+#: what ``pamarm --help`` says of pamarm
+DESCRIPTION = ("Simulate, study and run a one-joint arm lifted by antagonistic pneumatic artificial muscles, with a\n"
+               "magnetorheological brake whose energy law damps its vibration (Tomori, Midorikawa & Nakamura, 2013).")
+EPILOG = ("Start with 'pamarm reproduce --out results' (the paper's Figs 8-11 and a report) or 'pamarm simulate'.\n"
+          "'pamarm COMMAND --help' tells each command's options; 'pamarm params' lists the rig's parameters.\n"
+          "Exit status: 0 done, 1 a run or study failed, 2 bad input, 130 interrupted (Ctrl-C), 143 terminated.")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="pamarm", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="pamarm", description=DESCRIPTION, epilog=EPILOG,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"pamarm {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
