@@ -32,8 +32,7 @@ def map_runs(fn: Callable[[T], R], items: Iterable[T], *, workers: int | None = 
     and the muscle table instead of building them each. ``progress(done, total)`` is called as
     results come in.
     """
-    from pamarm._interrupt import StopsDeferred
-    from pamarm.study.sweep import as_finished, executor_pool, local_workers
+    from pamarm.study.sweep import as_finished, executor_pool, local_workers, submit_all
 
     items = list(items)
     total = len(items)
@@ -56,8 +55,7 @@ def map_runs(fn: Callable[[T], R], items: Iterable[T], *, workers: int | None = 
     starts = range(1, total, size)
     # a worker's death: SweepError; a Ctrl-C: raised between two calls into the pool
     with executor_pool(workers, executor) as pool:
-        with StopsDeferred():
-            futures = {pool.submit(_run_chunk, fn, items[s:s + size]): s for s in starts}
+        futures = dict(zip(submit_all(pool, _run_chunk, ((fn, items[s:s + size]) for s in starts)), starts))
         for f in as_finished(futures):
             s = futures[f]
             chunk = f.result()

@@ -903,6 +903,14 @@ def as_finished(futures) -> Iterable:
             yield f
 
 
+def submit_all(pool, fn, calls) -> list:
+    """``pool.submit(fn, *args)`` for each ``args`` of ``calls``, in order, with the stop signals
+    deferred over the submits (:class:`~pamarm._interrupt.StopsDeferred`), for the reason given in
+    :func:`as_finished`: a stop is raised once every task is handed over, never inside a submit."""
+    with StopsDeferred():
+        return [pool.submit(fn, *args) for args in calls]
+
+
 def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[dict]:
     if workers <= 1 or len(tasks) <= 1:
         for t in tasks:
@@ -910,9 +918,7 @@ def _local_results(tasks: list[dict], workers: int, executor: str) -> Iterable[d
         return
     with executor_pool(workers, executor, hint="the finished chunks are kept: run the same command again to "
                        "resume") as pool:
-        with StopsDeferred():
-            futures = [pool.submit(run_chunk, t) for t in tasks]
-        for f in as_finished(futures):
+        for f in as_finished(submit_all(pool, run_chunk, ((t,) for t in tasks))):
             yield f.result()
 
 
